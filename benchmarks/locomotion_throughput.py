@@ -83,17 +83,14 @@ def measure(
     import warp_envs  # noqa: F401  (registers the envs)
     from warp_envs import make_vector_env
 
-    cpu_graph = cuda_graph and torch.device(device).type == "cpu"
-    options: dict[str, Any] = {"recompute": recompute, "use_tile_gemm": gemm == "tile", "check_finite": check_finite}
-    if cuda_graph and not cpu_graph:
-        options["cuda_graph"] = True
+    options: dict[str, Any] = {
+        "recompute": recompute,
+        "graph_capture": cuda_graph,
+        "use_tile_gemm": gemm == "tile",
+        "check_finite": check_finite,
+    }
     began = time.perf_counter()
     env = make_vector_env(env_id, num_envs, device=device, **options)
-    if cpu_graph:
-        from warp_envs.locomotion.graphs import GraphedStep
-
-        env.recompute = True
-        env.graph_step = GraphedStep(env, capture=True)
     build_seconds = time.perf_counter() - began
     env.reset(seed=0)
     torch_device = env.device
@@ -126,7 +123,7 @@ def measure(
     result["peak_memory_gib"] = _peak_memory_gib(torch_device)
     if cuda_graph:
         step = env.graph_step
-        result["graph_backend"] = "cpu-apic" if cpu_graph else "cuda"
+        result["graph_backend"] = "cuda" if torch_device.type == "cuda" else "cpu-apic"
         result["graph_captured"] = list(step.captured)
         result["capture_error"] = step.capture_error
     return result
@@ -204,7 +201,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3, help="timed windows per measurement (the best counts)")
     parser.add_argument("--recompute", choices=["off", "on", "both"], default="both")
     parser.add_argument(
-        "--cuda-graph", choices=["off", "on", "both"], default="off", help="CUDA graphs (rows with recompute only)"
+        "--graphs", "--cuda-graph", dest="cuda_graph", choices=["off", "on", "both"], default="off", help="CUDA graphs (rows with recompute only)"
     )
     parser.add_argument("--gemm", nargs="+", choices=["tile", "dense"], default=["tile"], help="Featherstone's GEMM path")
     parser.add_argument("--dense-num-envs", type=int, nargs="+", default=None, help="numbers of envs of the dense rows")

@@ -59,22 +59,25 @@ WarpAcrobotSwingUp-v0:
 # Locomotion (Newton, docs/locomotion.md): settings of the SHAC paper's runs (baselines.md), for a GPU; not tuned
 # here and their returns not measured yet: they need GPU time this project has not had (see the issue notes).
 
-# WarpHopper-v0: not measured yet (GPU budget); 1.6384e7 steps the budget of RPO and SHAC.
+# WarpHopper-v0: not measured yet (runs of benchmarks/locomotion_learning.py under way) 2M steps, 64 envs, CPU.
+# rl-zoo3's tuned Hopper-v4 network, discount and clipping; its 1 env x 512 steps with minibatches of 32 become one
+# batched simulation of 64 envs x 64 steps, minibatches of 256 and 10 epochs, at SB3's default rate.
 WarpHopper-v0:
-  n_envs: 2048
-  n_timesteps: !!float 1.6384e7
+  n_envs: 64
+  n_timesteps: !!float 2e6
   policy: 'MlpPolicy'
   normalize: true
-  n_steps: 32
-  batch_size: 16384
-  n_epochs: 5
-  gamma: 0.99
-  gae_lambda: 0.95
+  n_steps: 64
+  batch_size: 256
+  n_epochs: 10
+  gamma: 0.999
+  gae_lambda: 0.99
   learning_rate: lin_3e-4
   clip_range: 0.2
-  ent_coef: 0.0
-  max_grad_norm: 1.0
-  policy_kwargs: "dict(net_arch=[400, 200, 100], log_std_init=-1.0)"
+  ent_coef: 0.00229519
+  vf_coef: 0.835671
+  max_grad_norm: 0.7
+  policy_kwargs: "dict(log_std_init=-2, ortho_init=False, activation_fn=nn.ReLU, net_arch=dict(pi=[256, 256], vf=[256, 256]))"
 
 # WarpAnt-v0: not measured yet (GPU budget); 4.096e6 steps the budget of RPO and SHAC.
 WarpAnt-v0:

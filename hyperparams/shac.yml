@@ -44,16 +44,17 @@ WarpAcrobotSwingUp-v0:
 # Locomotion (Newton, docs/locomotion.md): settings of the SHAC paper's runs (baselines.md), for a GPU; not tuned
 # here and their returns not measured yet: they need GPU time this project has not had (see the issue notes).
 
-# WarpHopper-v0: not measured yet (GPU budget); 1.6384e7 steps as the SHAC paper's 2000 iterations.
+# WarpHopper-v0: not measured yet (runs of benchmarks/locomotion_learning.py under way) 2M steps, 64 envs, CPU.
+# The SHAC paper's settings with 64 envs instead of 256; actor and critic rates decay linearly, as in SHAC's code.
 WarpHopper-v0:
-  n_envs: 256
-  n_timesteps: !!float 1.6384e7
+  n_envs: 64
+  n_timesteps: !!float 2e6
   policy: 'MlpPolicy'
   n_steps: 32
   gamma: 0.99
   gae_lambda: 0.95
   learning_rate: lin_2e-3
-  critic_learning_rate: !!float 2e-3
+  critic_learning_rate: lin_2e-3
   tau: 0.8
   critic_iterations: 16
   n_critic_minibatches: 4

@@ -188,6 +188,8 @@ class RPOPolicy(BasePolicy):
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
+        # SB3's base adds normalize_images, which this policy fixes (its observations are not images).
+        data.pop("normalize_images", None)
         data.update(
             lr_schedule=self._dummy_schedule,
             net_arch=self.net_arch,

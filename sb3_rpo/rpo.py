@@ -69,6 +69,21 @@ def window_returns(rewards: torch.Tensor, next_values: torch.Tensor, dones: torc
     return total
 
 
+#: observations above this magnitude make an env's window unusable, as non-finite ones do
+OBSERVATION_LIMIT = 1e6
+
+
+def _detached(value: Any) -> Any:
+    """``value`` with every tensor in it (also inside lists, tuples and dicts) detached from its graph."""
+    if isinstance(value, torch.Tensor):
+        return value.detach()
+    if isinstance(value, dict):
+        return {key: _detached(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple)):
+        return type(value)(_detached(item) for item in value)
+    return value
+
+
 def masked_mean(values: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
     """Mean of ``values`` over the samples with ``valid == 1`` (the last dimension); 0 if there are none."""
     return (values * valid).sum(dim=-1) / valid.sum().clamp(min=1.0)
@@ -110,6 +125,10 @@ class RPO(OnPolicyAlgorithm):
         a rollout, updated after it, saved with the model)
     :param bootstrap_value_limit: bootstrap values that are non-finite or larger than this in magnitude are
         replaced by 0 and counted (``train/bootstrap_zeroed``)
+    :param dR_du_outlier_ratio: an env whose window has a per-step ``|dR/du|`` above this multiple of the window's
+        median is left out of the window's updates and of the observation statistics, as an env with non-finite values
+        is (``train/excluded_envs_dR_du_outlier``); ``None`` keeps every finite window. ``train/dR_du_max_over_median``
+        logs the ratio each window reached
     :param max_consecutive_nonfinite: raise :class:`NonFiniteTrainingError` after this many iterations in a row
         that had to skip an update for non-finite values
     :param env_kwargs: keyword arguments of the env's constructor when ``env`` is an id
@@ -148,6 +167,7 @@ class RPO(OnPolicyAlgorithm):
         tau: float = 0.8,
         normalize_observations: bool = True,
         bootstrap_value_limit: float = 1e6,
+        dR_du_outlier_ratio: float | None = 1e4,
         max_consecutive_nonfinite: int = 5,
         env_kwargs: dict[str, Any] | None = None,
         stats_window_size: int = 100,
@@ -200,6 +220,9 @@ class RPO(OnPolicyAlgorithm):
         self.tau = tau
         self.normalize_observations = normalize_observations
         self.bootstrap_value_limit = bootstrap_value_limit
+        if dR_du_outlier_ratio is not None and not dR_du_outlier_ratio > 1.0:
+            raise ValueError(f"dR_du_outlier_ratio must be above 1 or None, got {dR_du_outlier_ratio}")
+        self.dR_du_outlier_ratio = dR_du_outlier_ratio
         self.max_consecutive_nonfinite = max_consecutive_nonfinite
         self._last_obs_tensor: torch.Tensor | None = None
         self._consecutive_nonfinite = 0
@@ -443,6 +466,9 @@ class RPO(OnPolicyAlgorithm):
                 dones = done.cpu().numpy()
                 callback.update_locals(locals())
                 if not callback.on_step():
+                    # Stopped inside the window: the next learn() goes on from where the env is now, with the
+                    # episodes that ended so far counted; no update from a partial window.
+                    self._end_window(torch_env, next_obs, dones, episodes, callback, locals())
                     return False
                 obs = next_obs
 
@@ -453,6 +479,11 @@ class RPO(OnPolicyAlgorithm):
             returns = window_returns(torch.stack(rewards), next_values, torch.stack(dones_t), self.gamma)
             # Step 3: one backward pass gives the total derivative dR/du_t of every step; nothing reaches .grad.
             dR_du = torch.autograd.grad(returns.sum(), actions_u)
+        # dR/du is taken: the window's graph (every step's tape and buffers) must not outlive it through the carried
+        # state, the callback's locals or the lists below.
+        torch_env.start_gradient_window()
+        # Rebound rather than deleted: callback.locals still has these names from the last step and keeps what they held.
+        actions_u, rewards, final_obs = [], [], []
 
         rollout_buffer.dR_du.copy_(torch.stack(dR_du))
         rollout_buffer.next_values.copy_(next_values.detach())
@@ -463,33 +494,79 @@ class RPO(OnPolicyAlgorithm):
         # An env whose window produced a non-finite value anywhere (a blown-up simulation, an exploding
         # gradient) is excluded from this window's updates; the others still learn. All excluded: skip.
         raw = torch.stack(raw_obs)
+        raw_flat = raw.reshape(raw.shape[0], raw.shape[1], -1)
         finite_envs = (
             torch.isfinite(rollout_buffer.dR_du).all(dim=2).all(dim=0)
             & torch.isfinite(returns.detach())
             & torch.isfinite(rollout_buffer.returns).all(dim=0)
-            & torch.isfinite(raw.reshape(raw.shape[0], raw.shape[1], -1)).all(dim=2).all(dim=0)
+            & (raw_flat.abs() <= OBSERVATION_LIMIT).all(dim=2).all(dim=0)
         )
-        excluded = int((~finite_envs).sum())
+        outlier_envs, max_over_median = self._dR_du_outliers(rollout_buffer.dR_du, finite_envs)
+        usable = finite_envs & ~outlier_envs
+        excluded = int((~usable).sum())
         if excluded:
-            rollout_buffer.exclude_envs(~finite_envs)
+            rollout_buffer.exclude_envs(~usable)
         self._rollout_finite = excluded < torch_env.num_envs
         valid, nan = rollout_buffer.valid.bool(), float("nan")
         self._rollout_stats = {
             "bootstrap_zeroed": float(unusable.sum()),
             "grad_norm_dR_du": float(rollout_buffer.dR_du.norm(dim=-1)[valid].mean()) if self._rollout_finite else nan,
-            "window_return": float(returns.detach()[finite_envs].mean()) if self._rollout_finite else nan,
+            "dR_du_max_over_median": max_over_median,
+            "window_return": float(returns.detach()[usable].mean()) if self._rollout_finite else nan,
             "excluded_envs": float(excluded),
+            "excluded_envs_dR_du_outlier": float(outlier_envs.sum()),
         }
         if self._rollout_finite:
-            # Frozen during the rollout, updated after it (rpo.md step 1), from finite windows only.
-            policy.obs_normalizer.update(raw[:, finite_envs])
+            # Frozen during the rollout, updated after it (rpo.md step 1), from the usable windows only: one blown-up
+            # env's observations would otherwise inflate the running variance for the rest of training.
+            policy.obs_normalizer.update(raw[:, usable])
+        returns = returns.detach()
+        self._end_window(torch_env, obs, dones, episodes, callback, locals())
+        callback.on_rollout_end()
+        return True
+
+    def _dR_du_outliers(self, dR_du: torch.Tensor, finite_envs: torch.Tensor) -> tuple[torch.Tensor, float]:
+        """The envs whose window has a per-step ``|dR/du|`` above ``dR_du_outlier_ratio`` times the window's median.
+
+        Through contact a gradient can be huge but finite (a stiff contact onset, a near-singular step): one such env
+        would set the direction of the whole clipped update. Norms are taken in float64, where float32's huge values
+        cannot overflow.
+
+        :param dR_du: ``(H, N, act_dim)`` the window's dR/du
+        :param finite_envs: ``(N,)`` the envs whose values are all finite (only they set the median)
+        :return: the outlier envs ``(N,)`` and the largest per-step norm over the median (NaN when not defined)
+        """
+        norms = dR_du.double().norm(dim=-1)
+        finite_norms = norms[:, finite_envs]
+        if finite_norms.numel() == 0:
+            return torch.zeros_like(finite_envs), float("nan")
+        median = finite_norms.median()
+        largest = finite_norms.amax(dim=0)
+        max_over_median = float(largest.max() / median) if median > 0 else float("nan")
+        if self.dR_du_outlier_ratio is None or not median > 0:
+            return torch.zeros_like(finite_envs), max_over_median
+        outliers = torch.zeros_like(finite_envs)
+        outliers[finite_envs] = largest > self.dR_du_outlier_ratio * median
+        return outliers, max_over_median
+
+    def _end_window(
+        self,
+        torch_env: DifferentiableVectorEnv,
+        obs: torch.Tensor,
+        dones: np.ndarray,
+        episodes: list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]],
+        callback: BaseCallback,
+        rollout_locals: dict[str, Any],
+    ) -> None:
+        """Close a window (whole or stopped by a callback): episodes to the logger, the next start, no graph kept."""
+        torch_env.start_gradient_window()
         self._record_episodes(episodes)
         self._last_obs_tensor = obs.detach()
         self._last_obs = self._last_obs_tensor.cpu().numpy()  # type: ignore[assignment]
         self._last_episode_starts = dones
-        callback.update_locals(locals())
-        callback.on_rollout_end()
-        return True
+        # update_locals() only adds and replaces keys: every tensor a callback can still see is replaced by a detached
+        # one, so that no step's tape stays reachable from callback.locals after the rollout.
+        callback.update_locals(_detached(rollout_locals))
 
     def _step_env(
         self, torch_env: DifferentiableVectorEnv, action: torch.Tensor, obs: torch.Tensor, step: int
@@ -572,8 +649,11 @@ class RPO(OnPolicyAlgorithm):
             for _ in range(self.n_epochs):
                 for samples in buffer.policy_batches(self.batch_size):
                     loss, diagnostics = self.actor_loss(samples, ratio_bounds)
-                    rho_max = max(rho_max, float(diagnostics["ratio"].max()))
-                    inside_fraction.append(float(diagnostics["inside"].float().mean()))
+                    # Over the valid samples only: the placeholders of excluded envs carry no ratio.
+                    valid = samples.valid > 0
+                    if bool(valid.any()):
+                        rho_max = max(rho_max, float(diagnostics["ratio"][valid].max()))
+                        inside_fraction.append(float(diagnostics["inside"].sum() / valid.sum()))
                     if self._optimizer_step(policy.actor_optimizer, loss, actor_params, "actor", skipped):
                         actor_losses.append(float(loss.detach()))
             self._n_updates += self.n_epochs
@@ -613,7 +693,14 @@ class RPO(OnPolicyAlgorithm):
             float(explained_variance(buffer.values[valid].cpu().numpy(), buffer.returns[valid].cpu().numpy())),
         )
         log("train/n_updates", self._n_updates, exclude="tensorboard")
-        for key in ("grad_norm_dR_du", "bootstrap_zeroed", "window_return", "excluded_envs"):
+        for key in (
+            "grad_norm_dR_du",
+            "dR_du_max_over_median",
+            "bootstrap_zeroed",
+            "window_return",
+            "excluded_envs",
+            "excluded_envs_dR_du_outlier",
+        ):
             log(f"train/{key}", self._rollout_stats.get(key, float("nan")))
         if self.clip_range_low_schedule is not None:
             log("train/clip_range_low", self.clip_range_low_schedule(self._current_progress_remaining))
@@ -646,8 +733,8 @@ class RPO(OnPolicyAlgorithm):
         excluded = int(self._rollout_stats.get("excluded_envs", 0))
         if excluded and self._rollout_finite:
             warnings.warn(
-                f"{type(self).__name__}: {excluded} of {self.n_envs} envs had non-finite values in this window and were "
-                "left out of its updates (train/excluded_envs)",
+                f"{type(self).__name__}: {excluded} of {self.n_envs} envs had non-finite values or an outlying |dR/du| in this "
+                "window and were left out of its updates (train/excluded_envs, train/excluded_envs_dR_du_outlier)",
                 RuntimeWarning,
                 stacklevel=2,
             )

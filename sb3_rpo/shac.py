@@ -38,6 +38,8 @@ class SHAC(RPO):
     :param tau: Polyak coefficient of the target critics (SHAC's alpha = 0.2 is tau = 0.8)
     :param normalize_observations: normalise observations by running statistics
     :param bootstrap_value_limit: larger or non-finite bootstrap values are zeroed and counted
+    :param dR_du_outlier_ratio: envs whose per-step ``|dR/du|`` exceeds this multiple of the window's median are left
+        out of the window's updates (see :class:`~sb3_rpo.rpo.RPO`); ``None`` keeps every finite window
     :param max_consecutive_nonfinite: iterations in a row with non-finite values before raising
     :param env_kwargs: keyword arguments of the env's constructor when ``env`` is an id
     :param stats_window_size: window size of the rollout logging (episodes)
@@ -65,6 +67,7 @@ class SHAC(RPO):
         tau: float = 0.8,
         normalize_observations: bool = True,
         bootstrap_value_limit: float = 1e6,
+        dR_du_outlier_ratio: float | None = 1e4,
         max_consecutive_nonfinite: int = 5,
         env_kwargs: dict[str, Any] | None = None,
         stats_window_size: int = 100,
@@ -96,6 +99,7 @@ class SHAC(RPO):
             tau=tau,
             normalize_observations=normalize_observations,
             bootstrap_value_limit=bootstrap_value_limit,
+            dR_du_outlier_ratio=dR_du_outlier_ratio,
             max_consecutive_nonfinite=max_consecutive_nonfinite,
             env_kwargs=env_kwargs,
             stats_window_size=stats_window_size,

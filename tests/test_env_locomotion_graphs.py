@@ -1,9 +1,8 @@
-"""The graphed locomotion step (``cuda_graph=True``) on the CPU: its persistent buffers, its replays, its errors.
+"""The graphed locomotion step (``graph_capture``, on by default) on the CPU: its options, buffers, replays and errors.
 
-``cuda_graph=True`` is for CUDA devices; on the CPU the env refuses it. The machinery behind it,
-:class:`~warp_envs.locomotion.graphs.GraphedStep`, runs on the CPU too, attached to an env by hand: with
-``capture=False`` it launches the step's kernels into its persistent buffers, with ``capture=True`` it captures and
-replays Warp's CPU graphs (APIC) the way it does CUDA graphs. Both must give the plain recompute path's results
+The machinery, :class:`~warp_envs.locomotion.graphs.GraphedStep`, is attached to an env by hand in most tests here:
+with ``capture=False`` it launches the step's kernels into its persistent buffers, with ``capture=True`` it captures
+and replays Warp's CPU graphs (APIC) the way it does CUDA graphs. Both must give the plain recompute path's results
 exactly (same kernels, same order, on the CPU). The CUDA version of these checks is ``tests/test_cuda_locomotion.py``.
 """
 
@@ -27,7 +26,7 @@ NUM_ENVS = 3
 
 def make_env(env_cls: type, graph: str | None) -> HopperVectorEnv | AntVectorEnv:
     """An env with recompute, run by the bridge's own path (``graph=None``) or by a :class:`GraphedStep`."""
-    env = env_cls(num_envs=NUM_ENVS, recompute=True, max_episode_steps=None)
+    env = env_cls(num_envs=NUM_ENVS, recompute=True, graph_capture=False, max_episode_steps=None)
     if graph is not None:
         env.graph_step = GraphedStep(env, capture=graph == "capture")
     return env
@@ -50,13 +49,45 @@ def window(env, horizon: int, seed: int = 1):
     return torch.stack(observations), total.detach(), actions.grad, start.grad
 
 
-@pytest.mark.parametrize("env_cls", [HopperVectorEnv, AntVectorEnv])
-def test_cuda_graph_on_the_cpu_raises_a_clear_error(env_cls):
-    with pytest.raises(ValueError, match="cuda_graph=True needs a CUDA device"):
-        env_cls(num_envs=2, cuda_graph=True)
-    env_id = "WarpHopper-v0" if env_cls is HopperVectorEnv else "WarpAnt-v0"
-    with pytest.raises(ValueError, match="cuda_graph=True needs a CUDA device"):
-        gymnasium.make_vec(env_id, num_envs=2, vectorization_mode="vector_entry_point", device="cpu", cuda_graph=True)
+@pytest.mark.parametrize("env_id", ["WarpHopper-v0", "WarpAnt-v0"])
+def test_graphs_are_captured_by_default_and_replayed_forward_and_backward(env_id):
+    env = gymnasium.make_vec(env_id, num_envs=NUM_ENVS, vectorization_mode="vector_entry_point")
+    assert env.graph_capture and env.recompute and isinstance(env.graph_step, GraphedStep)
+    window(env, 2)
+    assert env.graph_step.captured == ("forward", "backward") and env.graph_step.capture_error is None
+    # the numpy face (PPO's, evaluation's, predict's path) gets graphs too
+    single = gymnasium.make(env_id).unwrapped
+    assert single.vector_env.graph_capture
+
+
+def test_graph_options_resolve_and_the_old_name_still_works():
+    assert HopperVectorEnv(num_envs=2, recompute=False).graph_capture is False  # every step keeps its tape
+    assert HopperVectorEnv(num_envs=2, graph_capture=False).recompute is False
+    both = HopperVectorEnv(num_envs=2, recompute=True, graph_capture=False)
+    assert both.recompute and not both.graph_capture and both.graph_step is None
+    with pytest.raises(ValueError, match="graph_capture=True needs recompute"):
+        HopperVectorEnv(num_envs=2, recompute=False, graph_capture=True)
+    with pytest.warns(DeprecationWarning, match="cuda_graph is deprecated"):
+        old = HopperVectorEnv(num_envs=2, cuda_graph=False)
+    assert not old.graph_capture and not old.cuda_graph
+    with pytest.warns(DeprecationWarning), pytest.raises(ValueError, match="contradicts"):
+        HopperVectorEnv(num_envs=2, cuda_graph=True, graph_capture=False)
+
+
+def test_a_failed_capture_warns_once_and_gives_the_same_results(monkeypatch):
+    expected = window(make_env(HopperVectorEnv, None), 4)
+    env = HopperVectorEnv(num_envs=NUM_ENVS, max_episode_steps=None)
+
+    class Refused(wp.ScopedCapture):
+        def __enter__(self):
+            raise RuntimeError("capture refused for the test")
+
+    monkeypatch.setattr(wp, "ScopedCapture", Refused)
+    with pytest.warns(RuntimeWarning, match="could not capture the control step") as warned:
+        got = window(env, 4)
+    assert len(warned) == 1 and env.graph_step.captured == () and "refused" in env.graph_step.capture_error
+    for value, reference in zip(got, expected, strict=True):
+        torch.testing.assert_close(value, reference, rtol=0, atol=0)
 
 
 @pytest.mark.parametrize("env_cls, horizon", [(HopperVectorEnv, 6), (AntVectorEnv, 5)])

@@ -24,6 +24,7 @@ Newton is an optional dependency (``pip install sb3-rpo[locomotion]``); only the
 from __future__ import annotations
 
 import copy
+import warnings
 from collections.abc import Sequence
 from typing import Any, ClassVar
 
@@ -93,6 +94,8 @@ class FeatherstoneStepper:
     :param use_tile_gemm: whether the mass matrix is assembled and factorised with Warp's tile kernels (faster on GPU
         and on CPU; a kernel is compiled per articulation size)
     :param angular_damping: the solver's angular damping
+    :param mass_matrix_interval: assemble and factorise the mass matrix every this many substeps of a control step
+        (1: every substep, as DFlex does); the substeps in between reuse it
     """
 
     _INTERNALS = ("M", "J", "P", "H", "L", "articulation_J_start", "articulation_M_start", "articulation_H_start")
@@ -106,9 +109,17 @@ class FeatherstoneStepper:
         "_has_joint_mimics",
     )
 
-    def __init__(self, model: newton.Model, use_tile_gemm: bool, angular_damping: float = 0.05) -> None:
+    def __init__(
+        self, model: newton.Model, use_tile_gemm: bool, angular_damping: float = 0.05, mass_matrix_interval: int = 1
+    ) -> None:
+        if mass_matrix_interval < 1:
+            raise ValueError(f"mass_matrix_interval must be positive, got {mass_matrix_interval}")
+        self.mass_matrix_interval = int(mass_matrix_interval)
         self.solver = newton.solvers.SolverFeatherstone(
-            model, use_tile_gemm=use_tile_gemm, angular_damping=angular_damping, update_mass_matrix_interval=1
+            model,
+            use_tile_gemm=use_tile_gemm,
+            angular_damping=angular_damping,
+            update_mass_matrix_interval=self.mass_matrix_interval,
         )
         needed = self._INTERNALS + (self._TILE_INTERNALS if use_tile_gemm else ())
         missing = [name for name in needed if not hasattr(self.solver, name)]
@@ -149,9 +160,13 @@ class FeatherstoneStepper:
         contacts: newton.Contacts | None,
         dt: float,
         buffers: _MatrixBuffers,
+        substep: int = 0,
     ) -> None:
-        """One substep with the solver's matrices in ``buffers``."""
+        """One substep with the solver's matrices in ``buffers`` (``substep``: its index in the control step)."""
         solver = self.solver
+        # The solver decides on the host, from its step counter, whether this substep assembles the mass matrix: set
+        # from the substep's index, the decision is the same in every control step and in every captured graph.
+        solver._step = substep
         solver.M, solver.J, solver.P, solver.H, solver.L = buffers.M, buffers.J, buffers.P, buffers.H, buffers.L
         if self.use_tile_gemm:
             solver._J_by_size = buffers.views["J"]
@@ -223,16 +238,23 @@ class LocomotionVectorEnv(WarpVectorEnv):
     :param autoreset: whether finished envs restart inside ``step``
     :param check_finite: whether ``step`` raises on non-finite actions
     :param recompute: step-level recompute: keep only each step's inputs and re-run the step on a tape just before its
-        backward. Needed for long windows with many envs (a recorded Ant step holds ~0.63 MB per env until its backward)
+        backward. Needed for long windows with many envs (a recorded Ant step holds ~0.63 MB per env until its backward).
+        ``None`` (default): on when ``graph_capture`` is; ``False`` keeps every step's tape and turns graphs off
     :param stochastic_init: whether initial states are randomised as in DFlex's ``stochastic_init``; otherwise every
         episode starts from the robot's rest pose
     :param substeps: physics substeps per control step; ``None`` for the robot's default
     :param use_tile_gemm: whether Featherstone assembles and factorises its mass matrix with Warp's tile kernels
+    :param mass_matrix_interval: assemble and factorise the mass matrix every this many substeps (1, the default, as
+        DFlex: every substep); larger values reuse it within the control step, a faster approximation
+        (``docs/locomotion.md`` has the measured speed and trajectory differences)
     :param single_observation_space: observation space of one env (set by the subclass)
     :param single_action_space: action space of one env (set by the subclass)
-    :param cuda_graph: run each control step from two CUDA graphs in one set of persistent buffers (the forward step
-        without a tape; the step re-run on a tape with its backward), captured on first use
-        (:mod:`warp_envs.locomotion.graphs`). CUDA devices only; implies ``recompute=True``
+    :param graph_capture: run each control step from two captured graphs in one set of persistent buffers (the
+        forward step without a tape; the step re-run on a tape with its backward), captured on first use
+        (:mod:`warp_envs.locomotion.graphs`): CUDA graphs on a GPU, Warp's CPU graphs on the CPU. Needs recompute.
+        ``None`` (default): on unless ``recompute=False``. Where a capture fails the env warns once and runs the same
+        kernels without graphs
+    :param cuda_graph: deprecated alias of ``graph_capture`` (from when graphs were CUDA-only)
     """
 
     #: control period [s] (DFlex: 60 Hz)
@@ -258,15 +280,13 @@ class LocomotionVectorEnv(WarpVectorEnv):
         use_tile_gemm: bool,
         single_observation_space: spaces.Box,
         single_action_space: spaces.Box,
-        cuda_graph: bool = False,
+        graph_capture: bool | None = None,
+        cuda_graph: bool | None = None,
+        mass_matrix_interval: int = 1,
     ) -> None:
         if dtype != torch.float32:
             raise TypeError(f"{type(self).__name__} simulates with Newton, which is float32 only; got dtype {dtype}")
-        if cuda_graph and torch.device(device).type != "cuda":
-            raise ValueError(
-                f"{type(self).__name__}: cuda_graph=True needs a CUDA device, got device={str(device)!r}; "
-                "on the CPU leave cuda_graph=False (recompute=True keeps the memory saving)"
-            )
+        recompute, graph_capture = resolve_graph_options(type(self).__name__, recompute, graph_capture, cuda_graph)
         super().__init__(
             num_envs=num_envs,
             device=device,
@@ -276,10 +296,10 @@ class LocomotionVectorEnv(WarpVectorEnv):
             check_finite=check_finite,
             single_observation_space=single_observation_space,
             single_action_space=single_action_space,
-            # The graphs replay one step at a time from its saved inputs: exactly what recompute does.
-            recompute=bool(recompute or cuda_graph),
+            recompute=recompute,
         )
-        self.cuda_graph = bool(cuda_graph)
+        #: whether control steps replay captured graphs (:mod:`warp_envs.locomotion.graphs`)
+        self.graph_capture = graph_capture
         self.stochastic_init = bool(stochastic_init)
         self.substeps = int(substeps if substeps is not None else self.default_substeps)
         if self.substeps < 1:
@@ -307,7 +327,7 @@ class LocomotionVectorEnv(WarpVectorEnv):
         self._actuated = wp.array(self.actuated_dofs, dtype=int, device=self._wp_device)
         self._gains = wp.array(np.asarray(self.action_gains(), dtype=np.float32), dtype=float, device=self._wp_device)
 
-        self.stepper = FeatherstoneStepper(self.model, use_tile_gemm=use_tile_gemm)
+        self.stepper = FeatherstoneStepper(self.model, use_tile_gemm=use_tile_gemm, mass_matrix_interval=mass_matrix_interval)
         self.collision = newton.CollisionPipeline(
             self.model,
             broad_phase="explicit",
@@ -326,8 +346,8 @@ class LocomotionVectorEnv(WarpVectorEnv):
         self._rest_state[: self.coord_count] = torch.as_tensor(
             self.model.joint_q.numpy()[: self.coord_count], dtype=self.dtype, device=self.device
         )
-        #: the persistent-buffer step the autograd bridge uses instead of :meth:`launch_step` (``cuda_graph=True``)
-        self.graph_step: GraphedStep | None = GraphedStep(self, capture=True) if self.cuda_graph else None
+        #: the persistent-buffer step the autograd bridge uses instead of :meth:`launch_step` (``graph_capture=True``)
+        self.graph_step: GraphedStep | None = GraphedStep(self, capture=True) if self.graph_capture else None
 
     # ----------------------------------------------------------------------------------------------
     # What a robot provides
@@ -377,11 +397,18 @@ class LocomotionVectorEnv(WarpVectorEnv):
         model, device = self.model, self._wp_device
         return StepBuffers(
             states=[self._new_state(requires_grad=True) for _ in range(self.substeps + 1)],
-            matrices=[self.stepper.fresh_buffers() for _ in range(self.substeps)],
+            matrices=self._recorded_matrices(),
             joint_f=wp.zeros(model.joint_dof_count, dtype=float, device=device, requires_grad=True),
             contacts=self.collision.contacts(),
             bad=wp.empty(self.num_envs, dtype=int, device=device),
         )
+
+    def _recorded_matrices(self) -> list[_MatrixBuffers]:
+        """Fresh mass-matrix buffers for each substep that assembles the matrix, shared by the substeps that reuse it."""
+        matrices: list[_MatrixBuffers] = []
+        for k in range(self.substeps):
+            matrices.append(self.stepper.fresh_buffers() if k % self.stepper.mass_matrix_interval == 0 else matrices[-1])
+        return matrices
 
     def scratch_step_buffers(self) -> StepBuffers:
         """:return: the env's scratch buffers (shared by every step without a tape) and a new ``bad`` array"""
@@ -434,7 +461,7 @@ class LocomotionVectorEnv(WarpVectorEnv):
 
         for k in range(self.substeps):
             self.stepper.step(
-                buffers.states[k], buffers.states[k + 1], control, buffers.contacts, self.sim_dt, buffers.matrices[k]
+                buffers.states[k], buffers.states[k + 1], control, buffers.contacts, self.sim_dt, buffers.matrices[k], k
             )
         current = buffers.states[-1]
 
@@ -456,6 +483,11 @@ class LocomotionVectorEnv(WarpVectorEnv):
         )
         self.launch_observe(next_state, obs)
         self.launch_task(obs, action, bad, reward, terminated)
+
+    @property
+    def cuda_graph(self) -> bool:
+        """Deprecated alias of :attr:`graph_capture`."""
+        return self.graph_capture
 
     def persistent_step(self) -> GraphedStep | None:
         """The bridge's hook (:meth:`warp_envs.vector_env.WarpVectorEnv.persistent_step`): :attr:`graph_step`."""
@@ -525,8 +557,31 @@ class LocomotionVectorEnv(WarpVectorEnv):
     def __repr__(self) -> str:
         return (
             f"{type(self).__name__}(num_envs={self.num_envs}, device={self.device}, substeps={self.substeps}, "
-            f"recompute={self.recompute}, cuda_graph={self.cuda_graph})"
+            f"recompute={self.recompute}, graph_capture={self.graph_capture})"
         )
+
+
+def resolve_graph_options(
+    name: str, recompute: bool | None, graph_capture: bool | None, cuda_graph: bool | None
+) -> tuple[bool, bool]:
+    """:return: ``(recompute, graph_capture)`` from a locomotion env's arguments (see :class:`LocomotionVectorEnv`)"""
+    if cuda_graph is not None:
+        warnings.warn(
+            f"{name}: cuda_graph is deprecated, use graph_capture (graphs are captured on the CPU too, and by default)",
+            DeprecationWarning,
+            stacklevel=4,
+        )
+        if graph_capture is not None and bool(graph_capture) != bool(cuda_graph):
+            raise ValueError(f"{name}: cuda_graph={cuda_graph} contradicts graph_capture={graph_capture}")
+        graph_capture = bool(cuda_graph)
+    if graph_capture is None:
+        graph_capture = recompute is not False
+    if graph_capture and recompute is False:
+        raise ValueError(
+            f"{name}: graph_capture=True needs recompute (the graphs replay one step at a time from its saved inputs); "
+            "pass recompute=True, or graph_capture=False to keep every step's tape"
+        )
+    return bool(graph_capture if recompute is None else recompute), bool(graph_capture)
 
 
 def joint_state_names(

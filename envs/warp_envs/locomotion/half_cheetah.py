@@ -48,12 +48,16 @@ class HalfCheetahVectorEnv(LocomotionVectorEnv):
     :param max_episode_steps: time limit; ``None`` for no limit
     :param autoreset: whether finished envs restart inside ``step``
     :param check_finite: whether ``step`` raises on non-finite actions
-    :param recompute: step-level recompute of the physics in the backward pass (saves the tape's memory)
+    :param recompute: step-level recompute of the physics in the backward pass (saves the tape's memory); ``None``:
+        on when ``graph_capture`` is
     :param stochastic_init: whether initial states get DFlex's noise
     :param substeps: physics substeps per control step (DFlex: 16)
     :param use_tile_gemm: whether Featherstone's mass matrix uses Warp's tile kernels
     :param action_strength: torque [N m] per unit action (DFlex: 200)
-    :param cuda_graph: replay each control step from CUDA graphs (CUDA only; implies ``recompute``)
+    :param graph_capture: replay each control step from captured graphs (CUDA graphs, or Warp's CPU graphs);
+        ``None``: on unless ``recompute=False``
+    :param cuda_graph: deprecated alias of ``graph_capture``
+    :param mass_matrix_interval: substeps between assemblies of the mass matrix (1: every substep, as DFlex)
     """
 
     state_names = joint_state_names(
@@ -76,12 +80,14 @@ class HalfCheetahVectorEnv(LocomotionVectorEnv):
         max_episode_steps: int | None = 1000,
         autoreset: bool = True,
         check_finite: bool = True,
-        recompute: bool = False,
+        recompute: bool | None = None,
         stochastic_init: bool = True,
         substeps: int | None = None,
         use_tile_gemm: bool = True,
         action_strength: float = 200.0,
-        cuda_graph: bool = False,
+        graph_capture: bool | None = None,
+        cuda_graph: bool | None = None,
+        mass_matrix_interval: int = 1,
     ) -> None:
         self.action_strength = float(action_strength)
         super().__init__(
@@ -97,7 +103,9 @@ class HalfCheetahVectorEnv(LocomotionVectorEnv):
             use_tile_gemm=use_tile_gemm,
             single_observation_space=spaces.Box(-np.inf, np.inf, shape=(17,), dtype=np.float32),
             single_action_space=spaces.Box(-1.0, 1.0, shape=(6,), dtype=np.float32),
+            graph_capture=graph_capture,
             cuda_graph=cuda_graph,
+            mass_matrix_interval=mass_matrix_interval,
         )
 
     def build_robot(self) -> newton.ModelBuilder:

@@ -89,12 +89,16 @@ class HumanoidVectorEnv(LocomotionVectorEnv):
     :param max_episode_steps: time limit; ``None`` for no limit
     :param autoreset: whether finished envs restart inside ``step``
     :param check_finite: whether ``step`` raises on non-finite actions
-    :param recompute: step-level recompute of the physics in the backward pass (saves the tape's memory)
+    :param recompute: step-level recompute of the physics in the backward pass (saves the tape's memory); ``None``:
+        on when ``graph_capture`` is
     :param stochastic_init: whether initial states get DFlex's noise
     :param substeps: physics substeps per control step (DFlex: 48)
     :param use_tile_gemm: whether Featherstone's mass matrix uses Warp's tile kernels
     :param motor_scale: factor on :data:`MOTOR_STRENGTHS` (DFlex: 0.35)
-    :param cuda_graph: replay each control step from CUDA graphs (CUDA only; implies ``recompute``)
+    :param graph_capture: replay each control step from captured graphs (CUDA graphs, or Warp's CPU graphs);
+        ``None``: on unless ``recompute=False``
+    :param cuda_graph: deprecated alias of ``graph_capture``
+    :param mass_matrix_interval: substeps between assemblies of the mass matrix (1: every substep, as DFlex)
     """
 
     default_substeps = 48
@@ -121,12 +125,14 @@ class HumanoidVectorEnv(LocomotionVectorEnv):
         max_episode_steps: int | None = 1000,
         autoreset: bool = True,
         check_finite: bool = True,
-        recompute: bool = False,
+        recompute: bool | None = None,
         stochastic_init: bool = True,
         substeps: int | None = None,
         use_tile_gemm: bool = True,
         motor_scale: float = 0.35,
-        cuda_graph: bool = False,
+        graph_capture: bool | None = None,
+        cuda_graph: bool | None = None,
+        mass_matrix_interval: int = 1,
     ) -> None:
         self.motor_scale = float(motor_scale)
         super().__init__(
@@ -142,7 +148,9 @@ class HumanoidVectorEnv(LocomotionVectorEnv):
             use_tile_gemm=use_tile_gemm,
             single_observation_space=spaces.Box(-np.inf, np.inf, shape=(76,), dtype=np.float32),
             single_action_space=spaces.Box(-1.0, 1.0, shape=(21,), dtype=np.float32),
+            graph_capture=graph_capture,
             cuda_graph=cuda_graph,
+            mass_matrix_interval=mass_matrix_interval,
         )
         self._up_index = 11 + 2 * (self.coord_count - 7)
 

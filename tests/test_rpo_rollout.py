@@ -1,0 +1,177 @@
+"""The rollout's loose ends: no window graph outlives it, a stop inside a window, huge gradients, resuming, policies."""
+
+import csv
+import gc
+
+import numpy as np
+import pytest
+import torch
+import warp as wp
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.logger import configure
+from toy_env import PointMassEnv
+
+from sb3_rpo import RPO, SHAC
+from sb3_rpo.policies import RPOPolicy
+
+SMALL = {"net_arch": [16, 16]}
+
+
+def _live_tapes() -> int:
+    gc.collect()
+    return sum(isinstance(obj, wp.Tape) for obj in gc.get_objects())
+
+
+def _graph_tensors(value) -> list[torch.Tensor]:
+    """Every tensor in ``value`` (lists, tuples, dicts included) that is still part of an autograd graph."""
+    if isinstance(value, torch.Tensor):
+        return [value] if value.grad_fn is not None or value.requires_grad else []
+    if isinstance(value, dict):
+        return [t for item in value.values() for t in _graph_tensors(item)]
+    if isinstance(value, (list, tuple)):
+        return [t for item in value for t in _graph_tensors(item)]
+    return []
+
+
+class KeepLocals(BaseCallback):
+    """Keeps the callback's locals, as a user's callback may, and optionally stops at a given on_step call."""
+
+    def __init__(self, stop_at_call: int | None = None) -> None:
+        super().__init__()
+        self.stop_at_call = stop_at_call
+        self.calls = 0
+        self.observations: list[torch.Tensor] = []
+
+    def _on_step(self) -> bool:
+        self.calls += 1
+        self.observations.append(self.locals["next_obs"].detach().clone())
+        return self.stop_at_call is None or self.calls < self.stop_at_call
+
+
+@pytest.mark.parametrize("algo", [RPO, SHAC])
+def test_no_step_tape_outlives_the_rollout(algo):
+    """Neither the env's carried state nor callback.locals keep the window's graph (every step's Warp tape) alive."""
+    model = algo("MlpPolicy", "WarpPendulum-v0", n_steps=8, n_envs=4, policy_kwargs=SMALL, critic_iterations=1)
+    callback = KeepLocals()
+    before = _live_tapes()
+    model.learn(4 * 8 * 2, callback=callback)
+    assert _live_tapes() == before
+    assert model.torch_env.get_state().grad_fn is None
+    assert _graph_tensors(callback.locals) == [], "callback.locals still hold the window's graph"
+
+
+def test_a_stop_inside_a_window_keeps_the_current_observation_and_the_finished_episodes():
+    env = PointMassEnv(num_envs=3, max_episode_steps=2)
+    model = RPO("MlpPolicy", env, n_steps=8, policy_kwargs=SMALL, critic_iterations=1)
+    callback = KeepLocals(stop_at_call=5)  # the 5th step of the first window
+    model.learn(3 * 8 * 4, callback=callback)
+    assert model.num_timesteps == 3 * 5
+    # the next window starts from the observation after the 5th step, not from the window's first one
+    torch.testing.assert_close(model._last_obs_tensor, callback.observations[-1])
+    torch.testing.assert_close(model._last_obs_tensor, env.state)
+    # episodes of 2 steps ended at steps 2 and 4 in each of the 3 envs
+    assert len(model.ep_info_buffer) == 6
+    assert _graph_tensors(callback.locals) == [] and env.state.grad_fn is None
+    # resuming goes on from there
+    model.learn(3 * 8, reset_num_timesteps=False)
+    assert model.num_timesteps == 3 * 5 + 3 * 8
+
+
+class HugeGradientEnv(PointMassEnv):
+    """The point mass, with the rewards of some envs multiplied by a huge factor: huge but finite dR/du there."""
+
+    def __init__(self, huge_envs: list[int], factor: float = 1e8, **kwargs) -> None:
+        super().__init__(**kwargs)
+        self.scale = torch.ones(self.num_envs)
+        self.scale[huge_envs] = factor
+
+    def step(self, actions):
+        obs, reward, terminated, truncated, info = super().step(actions)
+        return obs, reward * self.scale, terminated, truncated, info
+
+
+def _last_row(tmp_path) -> dict[str, str]:
+    with open(tmp_path / "progress.csv") as handle:
+        return list(csv.DictReader(handle))[-1]
+
+
+@pytest.mark.parametrize("ratio, excluded", [(1e4, 1), (None, 0)])
+def test_an_env_with_a_huge_but_finite_dR_du_is_left_out(tmp_path, ratio, excluded):
+    env = HugeGradientEnv(huge_envs=[2], num_envs=4)
+    model = RPO("MlpPolicy", env, n_steps=8, policy_kwargs=SMALL, critic_iterations=1, dR_du_outlier_ratio=ratio)
+    model.set_logger(configure(str(tmp_path), ["csv"]))
+    if excluded:
+        with pytest.warns(RuntimeWarning, match="1 of 4 envs"):
+            model.learn(8 * 4 * 2)
+    else:
+        model.learn(8 * 4 * 2)
+    row = _last_row(tmp_path)
+    assert float(row["train/excluded_envs_dR_du_outlier"]) == excluded
+    assert float(row["train/excluded_envs"]) == excluded
+    assert float(row["train/dR_du_max_over_median"]) > 1e6
+    if excluded:
+        # the huge env's samples reached neither the gradient statistics nor the logged window return
+        assert float(row["train/grad_norm_dR_du"]) < 1e3
+    else:
+        assert float(row["train/grad_norm_dR_du"]) > 1e4
+
+
+def test_the_ratio_statistics_ignore_the_placeholders_of_excluded_envs(tmp_path):
+    """With one epoch every valid sample's ratio is exactly 1; an excluded env's placeholder samples must not count."""
+    env = PointMassEnv(num_envs=4, poison_step=0, poison_envs=[1])
+    model = RPO("MlpPolicy", env, n_steps=8, n_epochs=1, policy_kwargs={**SMALL, "log_std_init": 1.0}, critic_iterations=1)
+    model.set_logger(configure(str(tmp_path), ["csv"]))
+    with pytest.warns(RuntimeWarning, match="1 of 4 envs"):
+        model.learn(8 * 4 * 2)
+    row = _last_row(tmp_path)
+    assert float(row["train/excluded_envs"]) == 1
+    assert float(row["train/rho_max"]) == pytest.approx(1.0, abs=1e-5)
+    assert float(row["train/effective_sample_fraction"]) == 1.0
+
+
+def test_the_policy_saves_and_loads_on_its_own(tmp_path):
+    model = RPO("MlpPolicy", "WarpPendulum-v0", n_steps=8, n_envs=4, policy_kwargs=SMALL, critic_iterations=1)
+    model.learn(4 * 8 * 2)
+    model.policy.save(tmp_path / "policy.pt")
+    loaded = RPOPolicy.load(tmp_path / "policy.pt")
+    observations = np.random.default_rng(0).normal(size=(5, 3)).astype(np.float32)
+    expected, _ = model.policy.predict(observations, deterministic=True)
+    got, _ = loaded.predict(observations, deterministic=True)
+    np.testing.assert_allclose(got, expected, rtol=0, atol=1e-6)
+    torch.testing.assert_close(loaded.obs_normalizer.mean, model.policy.obs_normalizer.mean)
+
+
+class StopAt(BaseCallback):
+    def __init__(self, steps: int) -> None:
+        super().__init__()
+        self.steps = steps
+
+    def _on_step(self) -> bool:
+        return self.num_timesteps < self.steps
+
+
+@pytest.mark.parametrize("algo", [RPO, SHAC])
+def test_a_run_resumed_from_its_checkpoint_continues_its_schedule_and_its_counters(tmp_path, algo):
+    """A sitting that ends at a checkpoint, then load + learn(rest, reset_num_timesteps=False), as the benchmarks resume."""
+    budget, per_iteration = 4 * 8 * 6, 4 * 8
+    settings = {"n_steps": 8, "n_envs": 4, "policy_kwargs": SMALL, "critic_iterations": 1, "seed": 3}
+    whole = algo("MlpPolicy", "WarpPendulum-v0", learning_rate=lambda progress: 1e-3 * progress, **settings)
+    whole.learn(budget)
+
+    first = algo("MlpPolicy", "WarpPendulum-v0", learning_rate=lambda progress: 1e-3 * progress, **settings)
+    first.learn(budget, callback=StopAt(3 * per_iteration))
+    assert first.num_timesteps == 3 * per_iteration
+    first.save(tmp_path / "checkpoint")
+    episodes = first._episode_num
+
+    resumed = algo.load(tmp_path / "checkpoint", env="WarpPendulum-v0")
+    assert resumed.num_timesteps == 3 * per_iteration and resumed._episode_num == episodes
+    resumed.set_logger(configure(str(tmp_path), ["csv"]))
+    resumed.learn(budget - resumed.num_timesteps, reset_num_timesteps=False)
+    assert resumed.num_timesteps == whole.num_timesteps == budget
+    row = _last_row(tmp_path)
+    assert int(row["time/total_timesteps"]) == budget
+    # the schedule ran over the whole budget, as the uninterrupted run's did: the last iteration started with 1/6 of it
+    # left (over the second sitting's steps alone it would have been 1/3)
+    assert float(row["train/learning_rate"]) == pytest.approx(1e-3 / 6)
+    assert resumed._current_progress_remaining == pytest.approx(whole._current_progress_remaining)
