@@ -1,11 +1,13 @@
 """Where dR/du gets huge on a robot: the distribution of per-step |dR/du| over BPTT windows, and what the outliers share.
 
-    python benchmarks/gradient_outliers.py --env WarpHopper-v0 --model benchmarks/results/locomotion/WarpHopper-v0/rpo_seed0/model.zip
+    python benchmarks/gradient_outliers.py --env WarpHopper-v0 \
+        --model benchmarks/results/locomotion/WarpHopper-v0/rpo_seed0/model.zip
     python benchmarks/gradient_outliers.py --env WarpAnt-v0 --device cuda:0 --num-envs 4096 --tag ant_gpu
 
 Runs ``--windows`` windows of ``--horizon`` steps with the policy's stochastic actions (a saved RPO/SHAC model, or
 Gaussian noise of std ``--random-std`` in the pre-tanh space without one), takes ``dR/du_t`` of the discounted window
-return (rewards only, no critic bootstrap: the part of RPO's dR/du that the simulation contributes) and reports
+return (rewards only: the part of RPO's dR/du that the simulation contributes; with ``--bootstrap``, closed by the
+model's target critic at the window's end as in RPO's window return) and reports
 
 - quantiles of the per-step norm ``|dR/du_t|``, and the largest over the median per window (what RPO's
   ``dR_du_outlier_ratio`` compares);
@@ -27,8 +29,14 @@ import warp as wp
 from common import machine, print_table, write_json
 
 
-def window_gradients(env, policy, horizon: int, gamma: float, random_std: float) -> dict[str, torch.Tensor]:
-    """One window: per-step norms of dR/du, terminations, episode starts, all ``(horizon, num_envs)``."""
+def window_gradients(
+    env, policy, horizon: int, gamma: float, random_std: float, bootstrap: bool = False
+) -> dict[str, torch.Tensor]:
+    """One window: per-step norms of dR/du, terminations, episode starts, all ``(horizon, num_envs)``.
+
+    :param bootstrap: close the window return with the policy's target critic at the window's end (and at time-limit
+        truncations), as RPO does; otherwise rewards only
+    """
     env.start_gradient_window()
     obs = env.observe(env.get_state())
     actions_u, rewards, terminated_t, done_t = [], [], [], []
@@ -41,7 +49,11 @@ def window_gradients(env, policy, horizon: int, gamma: float, random_std: float)
                 mean, std = policy.distribution(policy.normalize(obs.detach()))
                 mean, std = mean.detach(), std.detach()
             u = (mean + std * torch.randn_like(mean)).requires_grad_(True)
-            obs, reward, terminated, truncated, _ = env.step(torch.tanh(u))
+            obs, reward, terminated, truncated, info = env.step(torch.tanh(u))
+            if bootstrap:
+                closes = truncated & ~terminated if len(rewards) < horizon - 1 else ~terminated
+                value = policy.target_values(policy.normalize(info["final_obs"].to(torch.float32)))
+                reward = reward + torch.where(closes, gamma * value, torch.zeros_like(value))
             actions_u.append(u)
             rewards.append(reward)
             terminated_t.append(terminated)
@@ -67,11 +79,10 @@ def window_gradients(env, policy, horizon: int, gamma: float, random_std: float)
 
 
 def analyse(env_id: str, model_path: str | None, num_envs: int, horizon: int, windows: int, device: str,
-            random_std: float, seed: int) -> dict[str, Any]:  # fmt: skip
+            random_std: float, seed: int, bootstrap: bool = False) -> dict[str, Any]:  # fmt: skip
     import warp_envs  # noqa: F401  (registers the envs)
-    from warp_envs.vector_env import make_vector_env
-
     from sb3_rpo import RPO
+    from warp_envs.vector_env import make_vector_env
 
     env = make_vector_env(env_id, num_envs, device=device, check_finite=False)
     env.reset(seed=seed)
@@ -81,7 +92,9 @@ def analyse(env_id: str, model_path: str | None, num_envs: int, horizon: int, wi
         model = RPO.load(model_path, device=device)
         policy, gamma = model.policy, model.gamma
         policy.set_training_mode(False)
-    parts = [window_gradients(env, policy, horizon, gamma, random_std) for _ in range(windows)]
+    if bootstrap and policy is None:
+        raise ValueError("--bootstrap needs --model (its target critic closes the window)")
+    parts = [window_gradients(env, policy, horizon, gamma, random_std, bootstrap) for _ in range(windows)]
     norms = torch.cat([p["norms"] for p in parts], dim=1).numpy()
     fall_ahead = torch.cat([p["fall_ahead"] for p in parts], dim=1).numpy()
     starts = torch.cat([p["episode_start"] for p in parts], dim=1).numpy()
@@ -98,15 +111,16 @@ def analyse(env_id: str, model_path: str | None, num_envs: int, horizon: int, wi
         "median_steps_to_window_end": (float(np.median(steps_to_end[finite])), float(np.median(steps_to_end[top]))),
     }
     by_step = [float(np.median(norms[t][finite[t]])) for t in range(horizon)]
-    print(f"\n{env_id}, {num_envs} envs x {windows} windows of {horizon} steps, policy {model_path or f'random std {random_std}'}")
+    policy_name = model_path or f"random std {random_std}"
+    closing = "target critic at the window's end" if bootstrap else "rewards only"
+    print(f"\n{env_id}, {num_envs} envs x {windows} windows of {horizon} steps, policy {policy_name}, {closing}")
     print_table(["quantile", "|dR/du_t|"], [[f"{q:g}", f"{v:.3g}"] for q, v in quantiles.items()])
-    print_table(
-        ["samples", "fall later in window", "first step of an episode", "median steps to window end"],
-        [
-            ["all", f"{shares['fall_ahead'][0]:.1%}", f"{shares['episode_start'][0]:.1%}", f"{shares['median_steps_to_window_end'][0]:.0f}"],
-            ["top 0.1%", f"{shares['fall_ahead'][1]:.1%}", f"{shares['episode_start'][1]:.1%}", f"{shares['median_steps_to_window_end'][1]:.0f}"],
-        ],
-    )  # fmt: skip
+    rows = [
+        [name, f"{shares['fall_ahead'][k]:.1%}", f"{shares['episode_start'][k]:.1%}"]
+        + [f"{shares['median_steps_to_window_end'][k]:.0f}"]
+        for k, name in enumerate(("all", "top 0.1%"))
+    ]
+    print_table(["samples", "fall later in window", "first step of an episode", "median steps to window end"], rows)
     print("median |dR/du_t| by t:", " ".join(f"{v:.3g}" for v in by_step))
     print(f"largest / median per window: median {np.median(per_window):.3g}, max {np.max(per_window):.3g}; "
           f"non-finite samples: {int((~finite).sum())}")  # fmt: skip
@@ -116,6 +130,7 @@ def analyse(env_id: str, model_path: str | None, num_envs: int, horizon: int, wi
         "num_envs": num_envs,
         "horizon": horizon,
         "windows": windows,
+        "bootstrap": bootstrap,
         "quantiles": quantiles,
         "max_over_median_per_window": per_window,
         "shares_all_vs_top": shares,
@@ -132,13 +147,24 @@ def main() -> None:
     parser.add_argument("--horizon", type=int, default=32)
     parser.add_argument("--windows", type=int, default=20)
     parser.add_argument("--random-std", type=float, default=0.5)
+    parser.add_argument("--bootstrap", action="store_true", help="close windows with the model's target critic")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--tag", default=None)
     args = parser.parse_args()
     wp.config.quiet = True
     torch.set_num_threads(1)
-    result = analyse(args.env, args.model, args.num_envs, args.horizon, args.windows, args.device, args.random_std, args.seed)
+    result = analyse(
+        args.env,
+        args.model,
+        args.num_envs,
+        args.horizon,
+        args.windows,
+        args.device,
+        args.random_std,
+        args.seed,
+        args.bootstrap,
+    )
     name = "gradient_outliers" + (f"_{args.tag}" if args.tag else "")
     print("wrote", write_json(name, {"machine": machine(args.device), **result}))
 

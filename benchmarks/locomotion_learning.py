@@ -16,10 +16,11 @@ same arguments it loads them and continues (``learn(..., reset_num_timesteps=Fal
 stopped. ``--budget`` may be raised between sittings (a linear learning-rate schedule then runs over the new total
 from where it stands).
 
-``--report`` reads every curve of the env (finished or not) and prints the table of final returns and of the env
-steps each algorithm needs to reach a target, with the criterion stated: the first evaluation at or above the target
-after which no evaluation falls below it (a run that ends below counts as "never"). The targets are the median final
-returns of SHAC and of PPO, as the issue asks (RPO's steps to SHAC's final return vs SHAC's own, and likewise for PPO).
+``--report`` reads every curve of the env (finished or not) and prints the table of final returns (a run's final
+return is the mean of its last 3 evaluations) and of the env steps each algorithm needs to reach a target, by two
+criteria (:data:`CRITERIA`): the first evaluation at or above the target, and the first one after which no evaluation
+falls below it; a run whose final return is below the target counts as "never" by both. The targets are the median
+final returns of SHAC and of PPO (RPO's steps to SHAC's final return against SHAC's own, and likewise for PPO).
 It writes ``benchmarks/results/locomotion_learning_<env>.json`` and ``.png`` (return vs env steps and vs wall seconds).
 """
 
@@ -126,8 +127,11 @@ class CurveLog(BaseCallback):
         mean, length = evaluate(self.model, self.env_id, self.n_episodes, self.seed, normalizer, self.device)
         self._eval_seconds += time.perf_counter() - began
         self.history.append((int(self.num_timesteps), self.wall(), mean, length))
-        print(f"{self.run.name}: {self.num_timesteps:>9} steps  {self.wall():7.0f} s  return {mean:8.1f}  length {length:6.1f}",
-              flush=True)  # fmt: skip
+        wall = self.wall()
+        print(
+            f"{self.run.name}: {self.num_timesteps:>9} steps {wall:7.0f} s  return {mean:8.1f}  length {length:6.1f}",
+            flush=True,
+        )
         self.save()
 
     def save(self) -> None:
@@ -207,14 +211,31 @@ def train(args: argparse.Namespace) -> None:
 # --------------------------------------------------------------------------------------------------
 # Report
 # --------------------------------------------------------------------------------------------------
-def steps_to_stay_above(curve: np.ndarray, target: float) -> float | None:
-    """Env steps of the first evaluation at or above ``target`` after which none falls below; None if there is none."""
+#: a run's final return: the mean of its last evaluations (one evaluation of 16 deterministic episodes is noisy)
+FINAL_EVALUATIONS = 3
+
+#: the two "steps to reach a target" criteria of the report
+CRITERIA = {
+    "first": "first evaluation at or above the target, counted only if the run's final return is at or above it too",
+    "stays": "first evaluation at or above the target after which no later evaluation is below it",
+}
+
+
+def final_return(curve: np.ndarray) -> float:
+    return float(curve[-FINAL_EVALUATIONS:, 2].mean())
+
+
+def steps_to_target(curve: np.ndarray, target: float, criterion: str) -> float | None:
+    """Env steps until the curve reaches ``target`` by ``criterion`` (a key of :data:`CRITERIA`); None if it does not."""
     above = curve[:, 2] >= target
+    if final_return(curve) < target or not above.any():
+        return None
+    if criterion == "first":
+        return float(curve[int(np.argmax(above)), 0])
     if not above[-1]:
         return None
     last_below = np.nonzero(~above)[0]
-    first = 0 if last_below.size == 0 else int(last_below[-1]) + 1
-    return float(curve[first, 0])
+    return float(curve[0 if last_below.size == 0 else int(last_below[-1]) + 1, 0])
 
 
 def report(env_id: str) -> None:
@@ -226,18 +247,21 @@ def report(env_id: str) -> None:
     if not runs:
         raise SystemExit(f"no runs of {env_id} under {RUNS / env_id}")
     algos = [a for a in ALGOS if any(r["algo"] == a for r in runs)]
-    finals = {a: float(np.median([r["curve"][-1, 2] for r in runs if r["algo"] == a])) for a in algos}
+    finals = {a: float(np.median([final_return(r["curve"]) for r in runs if r["algo"] == a])) for a in algos}
     rows = []
     for algo in algos:
         mine = [r for r in runs if r["algo"] == algo]
         last = [r["curve"][-1] for r in mine]
         best = [float(r["curve"][:, 2].max()) for r in mine]
+        steps, seconds = np.median([p[0] for p in last]), np.median([r["wall_seconds"] for r in mine])
         rows.append([
-            algo.upper(), len(mine), f"{np.median([p[0] for p in last]):,.0f}", f"{np.median([r['wall_seconds'] for r in mine]):,.0f}",
-            f"{finals[algo]:.0f}", " / ".join(f"{p[2]:.0f}" for p in last), f"{np.median(best):.0f}",
+            algo.upper(), len(mine), f"{steps:,.0f}", f"{seconds:,.0f}", f"{finals[algo]:.0f}",
+            " / ".join(f"{final_return(r['curve']):.0f}" for r in mine), f"{np.median(best):.0f}",
             f"{np.median([p[3] for p in last]):.0f}",
         ])  # fmt: skip
-    headers = ["algo", "seeds", "env steps", "train s", "final return (median)", "final per seed", "best (median)", "final length"]
+    headers = ["algo", "seeds", "env steps", "train s", "final return (median)", "final per seed", "best (median)",
+               "final length"]  # fmt: skip
+    print(f"final return: mean of the last {FINAL_EVALUATIONS} evaluations of a run")
     table = print_table(headers, rows)
 
     ratios: dict[str, Any] = {}
@@ -246,28 +270,31 @@ def report(env_id: str) -> None:
         if baseline not in finals or "rpo" not in finals:
             continue
         target = finals[baseline]
-        steps = {
-            algo: [steps_to_stay_above(r["curve"], target) for r in runs if r["algo"] == algo] for algo in ("rpo", baseline)
-        }
-        medians = {algo: float(np.median([np.inf if s is None else s for s in values])) for algo, values in steps.items()}
-        ratio = medians["rpo"] / medians[baseline] if np.isfinite(medians[baseline]) else None
-        ratios[f"rpo_steps_over_{baseline}_steps_to_{baseline}_final"] = ratio
-        for algo, values in steps.items():
-            shown = " / ".join("never" if s is None else f"{s:,.0f}" for s in values)
-            crossing_rows.append([f"{baseline.upper()} final ({target:.0f})", algo.upper(), shown, f"{medians[algo]:,.0f}"])
-        crossing_rows.append([f"{baseline.upper()} final ({target:.0f})", "RPO / " + baseline.upper(),
-                              "", "n/a" if ratio is None else f"{ratio:.2f}"])  # fmt: skip
+        for criterion in CRITERIA:
+            steps_by_algo = {
+                algo: [steps_to_target(r["curve"], target, criterion) for r in runs if r["algo"] == algo]
+                for algo in ("rpo", baseline)
+            }
+            medians = {a: float(np.median([np.inf if s is None else s for s in v])) for a, v in steps_by_algo.items()}
+            ratio = medians["rpo"] / medians[baseline] if np.isfinite(medians[baseline]) else None
+            ratios[f"rpo_over_{baseline}_steps_to_{baseline}_final_{criterion}"] = ratio
+            label = f"{baseline.upper()} final ({target:.0f}), {criterion}"
+            for algo, values in steps_by_algo.items():
+                shown = " / ".join("never" if s is None else f"{s:,.0f}" for s in values)
+                crossing_rows.append([label, algo.upper(), shown, f"{medians[algo]:,.0f}"])
+            crossing_rows.append([label, "RPO / " + baseline.upper(), "", "n/a" if ratio is None else f"{ratio:.2f}"])
     crossing = ""
     if crossing_rows:
-        print("\nenv steps until the return reaches the target and stays there (first evaluation >= target after which none is below)")
-        crossing = print_table(["target", "algo", "per seed", "median"], crossing_rows)
+        print("\nenv steps to reach a target; criteria: " + "; ".join(f"{k}: {v}" for k, v in CRITERIA.items()))
+        crossing = print_table(["target, criterion", "algo", "per seed", "median"], crossing_rows)
     payload = {
         "env": env_id,
         "machine": machine(),
         "runs": [{**r, "curve": r["curve"].tolist()} for r in runs],
         "final_median": finals,
+        "final_return": f"mean of the last {FINAL_EVALUATIONS} evaluations",
         "ratios": ratios,
-        "criterion": "first evaluation at or above the target after which no later evaluation is below it",
+        "criteria": CRITERIA,
         "table": table,
         "crossing_table": crossing,
     }
@@ -282,17 +309,24 @@ def plot(env_id: str, runs: list[dict], algos: list[str]) -> None:
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
-    for algo in algos:
-        color = None
-        for i, r in enumerate(r for r in runs if r["algo"] == algo):
-            curve = r["curve"]
+    for algo, color in zip(algos, ("C0", "C1", "C2"), strict=False):
+        mine = [r["curve"] for r in runs if r["algo"] == algo]
+        for curve in mine:
             for ax, x in zip(axes, (curve[:, 0], curve[:, 1]), strict=True):
-                (line,) = ax.plot(x, curve[:, 2], color=color, alpha=0.8, label=algo.upper() if i == 0 and ax is axes[0] else None)
-                color = line.get_color()
-    for ax, label in zip(axes, ("env steps", "training seconds (2-core CPU, one thread per run, evaluations excluded)"), strict=True):
+                ax.plot(x, curve[:, 2], color=color, alpha=0.3, linewidth=0.8)
+        # the median over seeds, at the evaluations all of them reached (they evaluate at the same env steps)
+        length = min(len(curve) for curve in mine)
+        median = np.median(np.stack([curve[:length, 2] for curve in mine]), axis=0)
+        seconds = np.median(np.stack([curve[:length, 1] for curve in mine]), axis=0)
+        label = f"{algo.upper()} (median of {len(mine)} seeds)"
+        axes[0].plot(mine[0][:length, 0], median, color=color, linewidth=2, label=label)
+        axes[1].plot(seconds, median, color=color, linewidth=2)
+    for ax, label in zip(
+        axes, ("env steps", "training seconds (2-core CPU, one thread per run, evaluations excluded)"), strict=True
+    ):
         ax.set_xlabel(label)
         ax.grid(alpha=0.3)
-    axes[0].set_ylabel("deterministic evaluation return (one line per seed)")
+    axes[0].set_ylabel("deterministic evaluation return (thin: each seed)")
     axes[0].legend()
     n_episodes = runs[0].get("eval_episodes", "?")
     fig.suptitle(f"{env_id}: {n_episodes} full episodes from fixed start states per seed", fontsize=10)

@@ -75,6 +75,7 @@ def measure(
     cuda_graph: bool = False,
     gemm: str = "tile",
     check_finite: bool = True,
+    mass_matrix_interval: int = 1,
 ) -> dict[str, Any]:
     """One configuration, in this process: best-of-``repeats`` windows, after a warm-up window."""
     import warp as wp
@@ -88,6 +89,7 @@ def measure(
         "graph_capture": cuda_graph,
         "use_tile_gemm": gemm == "tile",
         "check_finite": check_finite,
+        "mass_matrix_interval": mass_matrix_interval,
     }
     began = time.perf_counter()
     env = make_vector_env(env_id, num_envs, device=device, **options)
@@ -107,6 +109,7 @@ def measure(
         "cuda_graph": cuda_graph,
         "horizon": horizon,
         "check_finite": check_finite,
+        "mass_matrix_interval": mass_matrix_interval,
         "build_seconds": build_seconds,
     }
     for name, run in (("forward", forward_window), ("forward_backward", backward_window)):
@@ -131,9 +134,10 @@ def measure(
 
 def run_isolated(spec: dict[str, Any], timeout: float) -> dict[str, Any]:
     """:func:`measure` in a fresh process; an error (out of memory, a timeout) becomes the record's ``error``."""
-    head = {key: spec[key] for key in ("env", "num_envs", "gemm", "recompute", "cuda_graph", "horizon")}
+    keys = ("env", "num_envs", "gemm", "recompute", "cuda_graph", "horizon", "mass_matrix_interval")
+    head = {key: spec[key] for key in keys}
     arguments = [spec["env"], spec["num_envs"], spec["device"], spec["horizon"], spec["repeats"], spec["recompute"]]
-    arguments += [spec["cuda_graph"], spec["gemm"], spec["check_finite"]]
+    arguments += [spec["cuda_graph"], spec["gemm"], spec["check_finite"], spec["mass_matrix_interval"]]
     try:
         done = subprocess.run(
             [sys.executable, __file__, "--worker", json.dumps(arguments)], capture_output=True, text=True, timeout=timeout
@@ -160,6 +164,7 @@ def _row(record: dict[str, Any]) -> list[Any]:
         record["env"],
         record["num_envs"],
         record["gemm"],
+        record.get("mass_matrix_interval", 1),
         "on" if record["recompute"] else "off",
         "on" if record["cuda_graph"] else "off",
     ]
@@ -179,7 +184,11 @@ def _row(record: dict[str, Any]) -> list[Any]:
 
 def _speedups(records: list[dict[str, Any]]) -> list[list[Any]]:
     """Rows ``env, num_envs, gemm, fwd speed-up, fwd+bwd speed-up``: recompute without graphs over with graphs."""
-    done = {(r["env"], r["num_envs"], r["gemm"], r["recompute"], r["cuda_graph"]): r for r in records if "error" not in r}
+    done = {
+        (r["env"], r["num_envs"], r["gemm"], r["recompute"], r["cuda_graph"]): r
+        for r in records
+        if "error" not in r and r.get("mass_matrix_interval", 1) == 1
+    }
     rows = []
     for (env, num_envs, gemm, recompute, graph), with_graph in done.items():
         plain = done.get((env, num_envs, gemm, True, False))
@@ -201,10 +210,22 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3, help="timed windows per measurement (the best counts)")
     parser.add_argument("--recompute", choices=["off", "on", "both"], default="both")
     parser.add_argument(
-        "--graphs", "--cuda-graph", dest="cuda_graph", choices=["off", "on", "both"], default="off", help="CUDA graphs (rows with recompute only)"
+        "--graphs",
+        "--cuda-graph",
+        dest="cuda_graph",
+        choices=["off", "on", "both"],
+        default="off",
+        help="CUDA graphs (rows with recompute only)",
     )
     parser.add_argument("--gemm", nargs="+", choices=["tile", "dense"], default=["tile"], help="Featherstone's GEMM path")
     parser.add_argument("--dense-num-envs", type=int, nargs="+", default=None, help="numbers of envs of the dense rows")
+    parser.add_argument(
+        "--mass-matrix-interval",
+        type=int,
+        nargs="+",
+        default=[1],
+        help="Featherstone mass-matrix intervals (values other than 1 only in rows with graphs)",
+    )
     parser.add_argument("--no-check-finite", action="store_true", help="skip the per-step action check (a host sync)")
     parser.add_argument("--time-budget", type=float, default=None, help="seconds; later configurations are skipped")
     parser.add_argument("--tag", default=None, help="suffix of the result file")
@@ -224,24 +245,26 @@ def main() -> None:
             for num_envs in counts:
                 for recompute in recompute_settings:
                     for cuda_graph in graph_settings:
-                        if cuda_graph and not recompute:
-                            continue
-                        specs.append(
-                            {
-                                "env": env_id,
-                                "num_envs": num_envs,
-                                "device": args.device,
-                                "horizon": args.horizon,
-                                "repeats": args.repeats,
-                                "recompute": recompute,
-                                "cuda_graph": cuda_graph,
-                                "gemm": gemm,
-                                "check_finite": not args.no_check_finite,
-                            }
-                        )
+                        for interval in args.mass_matrix_interval:
+                            if (cuda_graph and not recompute) or (interval != 1 and not cuda_graph):
+                                continue
+                            specs.append(
+                                {
+                                    "env": env_id,
+                                    "num_envs": num_envs,
+                                    "device": args.device,
+                                    "horizon": args.horizon,
+                                    "repeats": args.repeats,
+                                    "recompute": recompute,
+                                    "cuda_graph": cuda_graph,
+                                    "gemm": gemm,
+                                    "check_finite": not args.no_check_finite,
+                                    "mass_matrix_interval": interval,
+                                }
+                            )
 
     name = "locomotion_throughput" if args.tag is None else f"locomotion_throughput_{args.tag}"
-    headers = ["env", "num_envs", "gemm", "recompute", "graph", "fwd env-steps/s", "fwd ms/step"]
+    headers = ["env", "num_envs", "gemm", "mass matrix every", "recompute", "graph", "fwd env-steps/s", "fwd ms/step"]
     headers += ["fwd+bwd env-steps/s", "fwd+bwd ms/step", "peak GiB", "note"]
     records: list[dict[str, Any]] = []
     started = time.perf_counter()

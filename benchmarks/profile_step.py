@@ -132,7 +132,12 @@ def profile(env_id: str, num_envs: int, device: str, horizon: int, gemm: str, to
         seconds, calls, wall = kernel_times(env.device, run)
         total = sum(seconds.values())
         rows = [
-            {"kernel": key, "ms_per_step": 1e3 * value / horizon, "launches_per_step": calls[key] / horizon, "share": value / total}
+            {
+                "kernel": key,
+                "ms_per_step": 1e3 * value / horizon,
+                "launches_per_step": calls[key] / horizon,
+                "share": value / total,
+            }
             for key, value in seconds.most_common()
         ]
         result["passes"][name] = {

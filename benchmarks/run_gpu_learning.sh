@@ -22,7 +22,13 @@ cp $runs/WarpHopper-v0/rpo_seed0/curve.json "$out/hopper_rpo_curve.json"
 cp $runs/WarpAnt-v0/rpo_seed0/progress.csv "$out/ant_rpo_progress.csv"
 cp $runs/WarpAnt-v0/shac_seed0/progress.csv "$out/ant_shac_progress.csv"
 cp $runs/WarpHopper-v0/rpo_seed0/progress.csv "$out/hopper_rpo_progress.csv"
-timeout 90 python benchmarks/gradient_outliers.py --env WarpAnt-v0 --device cuda:0 --num-envs 4096 --windows 4 \
+timeout 60 python benchmarks/gradient_outliers.py --env WarpAnt-v0 --device cuda:0 --num-envs 4096 --windows 4 \
     --model $runs/WarpAnt-v0/rpo_seed0/model.zip --tag ant_gpu > "$out/gradient_outliers.txt" 2>&1
-cat "$out/learning_logs.txt" | grep -v "^{" | tail -n 60
-grep -v '^Module\|^Warp \|^   ' "$out/gradient_outliers.txt" | tail -n 20
+# The GPU tests last, in what time is left (RUN_TESTS=0 leaves them out); their output joins the outlier file.
+if [ "${RUN_TESTS:-1}" = 1 ]; then
+    timeout 100 python -m pytest tests/test_cuda.py tests/test_cuda_locomotion.py -m gpu -q -rA -p no:cacheprovider \
+        >> "$out/gradient_outliers.txt" 2>&1
+    echo "pytest rc=$?" >> "$out/gradient_outliers.txt"
+fi
+grep -v "^{" "$out/learning_logs.txt" | tail -n 60
+grep -v '^Module\|^Warp \|^   ' "$out/gradient_outliers.txt" | tail -n 30

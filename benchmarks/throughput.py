@@ -1,5 +1,7 @@
 """Env throughput: env-steps/s of the classic Warp envs, forward and forward+backward (a 32-step BPTT window).
 
+Also the time of one batched step (ms/step), which at small batches is the host's overhead per step.
+
     python benchmarks/throughput.py --device cpu --num-envs 1 64 1024 4096
     python benchmarks/throughput.py --device cuda:0 --num-envs 4096 65536 --tag gpu
 
@@ -79,10 +81,23 @@ def main() -> None:
         for num_envs in args.num_envs:
             result = measure(env_id, num_envs, args.device, args.horizon, args.repeats, args.min_seconds)
             ratio = result["forward"] / result["forward_backward"]
-            records.append({"env": env_id, "num_envs": num_envs, **result})
-            rows.append([env_id, num_envs, f"{result['forward']:,.0f}", f"{result['forward_backward']:,.0f}", f"{ratio:.1f}"])
+            # Time of one batched step, the host overhead where the batch is small.
+            ms = {f"{key}_ms_per_step": 1e3 * num_envs / rate for key, rate in result.items()}
+            records.append({"env": env_id, "num_envs": num_envs, **result, **ms})
+            rows.append(
+                [
+                    env_id,
+                    num_envs,
+                    f"{result['forward']:,.0f}",
+                    f"{result['forward_backward']:,.0f}",
+                    f"{ratio:.1f}",
+                    f"{ms['forward_ms_per_step']:.3f}",
+                    f"{ms['forward_backward_ms_per_step']:.3f}",
+                ]
+            )
             print(f"{env_id} N={num_envs}: {result}", flush=True)
-    table = print_table(["env", "num_envs", "fwd steps/s", "fwd+bwd steps/s", "fwd / fwd+bwd"], rows)
+    headers = ["env", "num_envs", "fwd steps/s", "fwd+bwd steps/s", "fwd / fwd+bwd", "fwd ms/step", "fwd+bwd ms/step"]
+    table = print_table(headers, rows)
     payload = {"machine": machine(args.device), "device": args.device, "horizon": args.horizon, "results": records,
                "table": table}  # fmt: skip
     print("wrote", write_json(f"throughput_{tag}", payload))

@@ -56,10 +56,12 @@ WarpAcrobotSwingUp-v0:
   learning_rate: !!float 1e-3
   clip_range: 0.2
 
-# Locomotion (Newton, docs/locomotion.md): settings of the SHAC paper's runs (baselines.md), for a GPU; not tuned
-# here and their returns not measured yet: they need GPU time this project has not had (see the issue notes).
+# Locomotion (Newton, docs/locomotion.md): WarpHopper-v0 was trained with its entry on the CPU (3 seeds, 2M steps,
+# benchmarks/README.md), untuned beyond the choices its comment states; the other robots keep the SHAC paper's settings
+# (baselines.md), and their returns are not measured yet (GPU time).
 
-# WarpHopper-v0: not measured yet (runs of benchmarks/locomotion_learning.py under way) 2M steps, 64 envs, CPU.
+# WarpHopper-v0: 1183 +- 49 after 2000k steps: mean +- std over seeds 0-2 of the final return (mean of the last 3
+# evaluations of 16 deterministic 1000-step episodes), benchmarks/locomotion_learning.py on the 2-core CPU, 64 envs.
 # rl-zoo3's tuned Hopper-v4 network, discount and clipping; its 1 env x 512 steps with minibatches of 32 become one
 # batched simulation of 64 envs x 64 steps, minibatches of 256 and 10 epochs, at SB3's default rate.
 WarpHopper-v0:

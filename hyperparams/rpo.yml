@@ -45,10 +45,12 @@ WarpAcrobotSwingUp-v0:
   n_epochs: 5
   policy_kwargs: "dict(net_arch=[64, 64])"
 
-# Locomotion (Newton, docs/locomotion.md): settings of the SHAC paper's runs (baselines.md), for a GPU; not tuned
-# here and their returns not measured yet: they need GPU time this project has not had (see the issue notes).
+# Locomotion (Newton, docs/locomotion.md): WarpHopper-v0 was trained with its entry on the CPU (3 seeds, 2M steps,
+# benchmarks/README.md), untuned beyond the choices its comment states; the other robots keep the SHAC paper's settings
+# (baselines.md), and their returns are not measured yet (GPU time).
 
-# WarpHopper-v0: not measured yet (runs of benchmarks/locomotion_learning.py under way) 2M steps, 64 envs, CPU.
+# WarpHopper-v0: 3919 +- 2051 after 2000k steps: mean +- std over seeds 0-2 of the final return (mean of the last 3
+# evaluations of 16 deterministic 1000-step episodes), benchmarks/locomotion_learning.py on the 2-core CPU, 64 envs.
 # rpo.md's actor rate (5e-4; SHAC's 2e-3 with K = 5 epochs moved the policy far outside the clip range), SHAC's critic;
 # both decay linearly as in SHAC's own code.
 WarpHopper-v0:
@@ -67,7 +69,8 @@ WarpHopper-v0:
   kl_coef: 0.2
   policy_kwargs: "dict(net_arch=[400, 200, 100], log_std_init=-1.0)"
 
-# WarpAnt-v0: not measured yet (GPU budget); 4.096e6 steps as the SHAC paper's 2000 iterations.
+# WarpAnt-v0: not measured yet (a first CPU run of 1M steps, 64 envs: benchmarks/README.md); budget of the SHAC paper.
+# Rates as for WarpHopper-v0 (rpo.md's actor rate, SHAC's critic, both decaying linearly).
 WarpAnt-v0:
   n_envs: 64
   n_timesteps: !!float 4.096e6
@@ -75,13 +78,13 @@ WarpAnt-v0:
   n_steps: 32
   gamma: 0.99
   gae_lambda: 0.95
-  learning_rate: lin_2e-3
-  critic_learning_rate: !!float 2e-3
+  learning_rate: lin_5e-4
+  critic_learning_rate: lin_2e-3
   tau: 0.8
   critic_iterations: 16
   n_critic_minibatches: 4
   n_epochs: 5
-  kl_coef: 0.2
+  kl_coef: 0.25
   policy_kwargs: "dict(net_arch=[400, 200, 100], log_std_init=-1.0)"
 
 # WarpHalfCheetah-v0: not measured yet (GPU budget); 4.096e6 steps as the SHAC paper's 2000 iterations.

@@ -41,10 +41,12 @@ WarpAcrobotSwingUp-v0:
   critic_learning_rate: lin_5e-3
   policy_kwargs: "dict(net_arch=[64, 64])"
 
-# Locomotion (Newton, docs/locomotion.md): settings of the SHAC paper's runs (baselines.md), for a GPU; not tuned
-# here and their returns not measured yet: they need GPU time this project has not had (see the issue notes).
+# Locomotion (Newton, docs/locomotion.md): WarpHopper-v0 was trained with its entry on the CPU (3 seeds, 2M steps,
+# benchmarks/README.md), untuned beyond the choices its comment states; the other robots keep the SHAC paper's settings
+# (baselines.md), and their returns are not measured yet (GPU time).
 
-# WarpHopper-v0: not measured yet (runs of benchmarks/locomotion_learning.py under way) 2M steps, 64 envs, CPU.
+# WarpHopper-v0: 1613 +- 158 after 2000k steps: mean +- std over seeds 0-2 of the final return (mean of the last 3
+# evaluations of 16 deterministic 1000-step episodes), benchmarks/locomotion_learning.py on the 2-core CPU, 64 envs.
 # The SHAC paper's settings with 64 envs instead of 256; actor and critic rates decay linearly, as in SHAC's code.
 WarpHopper-v0:
   n_envs: 64
@@ -60,7 +62,8 @@ WarpHopper-v0:
   n_critic_minibatches: 4
   policy_kwargs: "dict(net_arch=[400, 200, 100], log_std_init=-1.0)"
 
-# WarpAnt-v0: not measured yet (GPU budget); 4.096e6 steps as the SHAC paper's 2000 iterations.
+# WarpAnt-v0: not measured yet (a first CPU run of 1M steps, 64 envs: benchmarks/README.md); budget of the SHAC paper.
+# Rates as for WarpHopper-v0 (SHAC's, both decaying linearly).
 WarpAnt-v0:
   n_envs: 64
   n_timesteps: !!float 4.096e6
@@ -69,7 +72,7 @@ WarpAnt-v0:
   gamma: 0.99
   gae_lambda: 0.95
   learning_rate: lin_2e-3
-  critic_learning_rate: !!float 2e-3
+  critic_learning_rate: lin_2e-3
   tau: 0.8
   critic_iterations: 16
   n_critic_minibatches: 4

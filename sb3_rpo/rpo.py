@@ -733,8 +733,8 @@ class RPO(OnPolicyAlgorithm):
         excluded = int(self._rollout_stats.get("excluded_envs", 0))
         if excluded and self._rollout_finite:
             warnings.warn(
-                f"{type(self).__name__}: {excluded} of {self.n_envs} envs had non-finite values or an outlying |dR/du| in this "
-                "window and were left out of its updates (train/excluded_envs, train/excluded_envs_dR_du_outlier)",
+                f"{type(self).__name__}: {excluded} of {self.n_envs} envs had non-finite values or an outlying |dR/du| in "
+                "this window and were left out of its updates (train/excluded_envs, train/excluded_envs_dR_du_outlier)",
                 RuntimeWarning,
                 stacklevel=2,
             )

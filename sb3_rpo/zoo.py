@@ -377,6 +377,26 @@ class ZooExperimentManager(ExperimentManager):
         super().__init__(*bound.args[1:], **bound.kwargs)
         self._env_lock = threading.Lock()
 
+    def learn(self, model: Any) -> None:
+        """rl-zoo3's ``learn``; with ``--trained-agent`` the run goes on: ``-n`` more steps, counters and schedules continued.
+
+        rl-zoo3 itself restarts the step count of a loaded agent (``reset_num_timesteps=True``), so its learning-rate
+        schedule would start over and its logs and evaluations would begin again at step 0.
+        """
+        if not self.continue_training:
+            super().learn(model)
+            return
+        learn = model.learn
+
+        def continued(*args: Any, **kwargs: Any) -> Any:
+            return learn(*args, **{**kwargs, "reset_num_timesteps": False})
+
+        model.learn = continued
+        try:
+            super().learn(model)
+        finally:
+            del model.learn
+
     # Hyperparameters ----------------------------------------------------------------------------
     def setup_experiment(self) -> tuple[Any, dict[str, Any]] | None:
         check_algo_env(self.algo, self.env_name.gym_id)

@@ -1,4 +1,4 @@
-"""The locomotion envs' CUDA graphs (``cuda_graph=True``) against the plain recompute path, on a CUDA device.
+"""The locomotion envs' CUDA graphs (``graph_capture=True``, the default) against the plain recompute path, on a CUDA device.
 
 Skipped without CUDA (run on the GPU machines: ``python -m pytest tests/test_cuda_locomotion.py -m gpu -rA``). On a
 GPU the contact forces and most adjoints are summed with atomics, so two runs of the same path may differ in the last
@@ -29,7 +29,7 @@ NAMES = ("obs", "returns", "dR/du", "dR/ds0")
 
 
 def make(env_id: str, num_envs: int, cuda_graph: bool):
-    return make_vector_env(env_id, num_envs, device=DEVICE, recompute=True, cuda_graph=cuda_graph, check_finite=False)
+    return make_vector_env(env_id, num_envs, device=DEVICE, recompute=True, graph_capture=cuda_graph, check_finite=False)
 
 
 def window(env, horizon: int, seed: int = 1) -> tuple[torch.Tensor, ...]:
@@ -64,7 +64,7 @@ def assert_same(got, reference, repeat) -> None:
 
 def captured_env(env_id: str, num_envs: int):
     env = make(env_id, num_envs, cuda_graph=True)
-    assert env.recompute, "cuda_graph=True implies recompute"
+    assert env.recompute, "graph_capture implies recompute"
     window(env, 2, seed=7)  # the first forward and backward calls run uncaptured, then capture
     step = env.graph_step
     assert step.captured == ("forward", "backward"), f"not captured: {step.capture_error}"

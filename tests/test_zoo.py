@@ -32,6 +32,8 @@ ALGOS = {"rpo": RPO, "shac": SHAC, "ppo": PPO}
 #: keys rl-zoo3 reads from an entry itself (not passed to the algorithm)
 ZOO_KEYS = {"n_envs", "n_timesteps", "policy", "normalize", "env_kwargs", "env_wrapper", "vec_env_wrapper", "frame_stack",
             "callback", "monitor_kwargs"}  # fmt: skip
+#: locomotion ids trained with their YAML entries (benchmarks/locomotion_learning.py): their result comment is measured
+TRAINED_ROBOTS = {"WarpHopper-v0"}
 #: rl-zoo3's usual arguments for short runs: one torch thread (much faster on a few shared cores), fixed seed
 QUICK = ["--num-threads", "1", "--seed", "0", "--verbose", "0"]
 
@@ -70,7 +72,9 @@ def test_every_env_id_has_a_valid_entry(algo, env_id):
     # the entry states what it reached and with which budget: "# <id>: <mean> +- <std> after <n>k steps ...",
     # or that it has not been measured yet and why: "# <id>: not measured yet (<reason>) ..."
     text = (ROOT / "hyperparams" / f"{algo}.yml").read_text()
-    status = r"(?:-?\d+ \+- \d+ after [\d.]+k steps|not measured yet \(.+\))"
+    measured = r"-?\d+ \+- \d+ after [\d.]+k steps"
+    # the robots that have been trained must say what they reached
+    status = measured if env_id in TRAINED_ROBOTS else rf"(?:{measured}|not measured yet \(.+\))"
     result = rf"^# {re.escape(env_id)}: {status}.*\n(?:#.*\n)*{re.escape(env_id)}:"
     assert re.search(result, text, re.MULTILINE), f"the entry {env_id} lacks its result comment"
 
@@ -238,6 +242,21 @@ def test_enjoy_evaluates_the_trained_model(trained, capsys):
             returns.append(total)
             total = 0.0
     np.testing.assert_allclose(rewards, returns, atol=0.02)
+
+
+def test_trained_agent_continues_a_run_from_its_checkpoint(trained, tmp_path):
+    """rl-zoo3's --trained-agent: the saved RPO model goes on learning, its step count and schedule continuing."""
+    saved = _run_folder(trained["rpo"][0], "rpo") / "WarpPendulum-v0.zip"
+    before = RPO.load(saved)
+    assert before.num_timesteps == STEPS["rpo"]
+    args = ["train", "--algo", "rpo", "--env", "WarpPendulum-v0", "-f", tmp_path, "-n", 1024, *QUICK]
+    assert _zoo(*args, "--trained-agent", saved) == 0
+    after = RPO.load(_run_folder(tmp_path, "rpo") / "WarpPendulum-v0.zip")
+    assert after.num_timesteps == STEPS["rpo"] + 1024
+    # the weights moved on from the checkpoint's, and the observation statistics kept counting
+    changed = any(not torch.equal(a, b) for a, b in zip(before.policy.parameters(), after.policy.parameters(), strict=True))
+    assert changed
+    assert float(after.policy.obs_normalizer.count) > float(before.policy.obs_normalizer.count)
 
 
 def test_rl_zoo3_plot_scripts_read_the_logs(trained, tmp_path):

@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import torch
+import warp as wp
 from gymnasium import spaces
 
 from warp_envs.kernels.acrobot import acrobot_observe, acrobot_step
@@ -53,6 +56,8 @@ class AcrobotSwingUpVectorEnv(WarpVectorEnv):
     max_vel_2 = 9 * np.pi
     #: weight of the squared torque in the reward
     torque_cost = 0.01
+    #: bound of the action space ``[-max_torque, max_torque]`` (N m)
+    max_torque = 1.0
 
     def __init__(
         self,
@@ -90,7 +95,7 @@ class AcrobotSwingUpVectorEnv(WarpVectorEnv):
             autoreset=autoreset,
             check_finite=check_finite,
             single_observation_space=spaces.Box(-high, high, dtype=np.float32),
-            single_action_space=spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32),
+            single_action_space=spaces.Box(-self.max_torque, self.max_torque, shape=(1,), dtype=np.float32),
         )
         params = (
             self.link_mass_1,
@@ -105,11 +110,12 @@ class AcrobotSwingUpVectorEnv(WarpVectorEnv):
             self.max_vel_1,
             self.max_vel_2,
             self.torque_cost,
+            self.max_torque,
         )
         self._params = [self.scalar(v) for v in params]
 
-    def launch_step(self, state, action, next_state, obs, reward, terminated) -> None:
-        self.launch(acrobot_step, [state, action, *self._params], [next_state, obs, reward])
+    def step_kernel(self) -> tuple[wp.Kernel, list[Any]]:
+        return acrobot_step, self._params
 
     def launch_observe(self, state, obs) -> None:
         self.launch(acrobot_observe, [state], [obs])

@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import torch
+import warp as wp
 from gymnasium import spaces
 
 from warp_envs.kernels.cartpole import cartpole_observe, cartpole_step
@@ -53,6 +56,8 @@ class CartPoleSwingUpVectorEnv(WarpVectorEnv):
     angular_velocity_cost = 0.1
     position_cost = 0.05
     velocity_cost = 0.1
+    #: bound of the action space ``[-max_action, max_action]``
+    max_action = 1.0
 
     def __init__(
         self,
@@ -91,15 +96,24 @@ class CartPoleSwingUpVectorEnv(WarpVectorEnv):
             autoreset=autoreset,
             check_finite=check_finite,
             single_observation_space=spaces.Box(-high, high, dtype=np.float32),
-            single_action_space=spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32),
+            single_action_space=spaces.Box(-self.max_action, self.max_action, shape=(1,), dtype=np.float32),
         )
-        physics = (self.gravity, self.masspole, self.total_mass, self.length, self.polemass_length, self.force_mag, self.tau)
+        physics = (
+            self.gravity,
+            self.masspole,
+            self.total_mass,
+            self.length,
+            self.polemass_length,
+            self.max_action,
+            self.force_mag,
+            self.tau,
+        )
         costs = (self.angle_cost, self.angular_velocity_cost, self.position_cost, self.velocity_cost)
         semi_implicit = int(kinematics_integrator == "semi-implicit euler")
         self._params = [*(self.scalar(v) for v in physics), semi_implicit, *(self.scalar(v) for v in costs)]
 
-    def launch_step(self, state, action, next_state, obs, reward, terminated) -> None:
-        self.launch(cartpole_step, [state, action, *self._params], [next_state, obs, reward])
+    def step_kernel(self) -> tuple[wp.Kernel, list[Any]]:
+        return cartpole_step, self._params
 
     def launch_observe(self, state, obs) -> None:
         self.launch(cartpole_observe, [state], [obs])

@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import torch
+import warp as wp
 from gymnasium import spaces
 
 from warp_envs.kernels.pendulum import pendulum_observe, pendulum_step
@@ -64,8 +67,8 @@ class PendulumVectorEnv(WarpVectorEnv):
         )
         self._params = [self.scalar(v) for v in (self.g, self.mass, self.length, self.dt, self.max_speed, self.max_torque)]
 
-    def launch_step(self, state, action, next_state, obs, reward, terminated) -> None:
-        self.launch(pendulum_step, [state, action, *self._params], [next_state, obs, reward])
+    def step_kernel(self) -> tuple[wp.Kernel, list[Any]]:
+        return pendulum_step, self._params
 
     def launch_observe(self, state, obs) -> None:
         self.launch(pendulum_observe, [state], [obs])

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import Any, ClassVar
 
@@ -13,7 +14,7 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from warp_envs.autograd import PersistentStep, WarpStepFunction, warp_on_torch_stream, warp_view
+from warp_envs.autograd import KernelStep, PersistentStep, apply_step, warp_on_torch_stream, warp_view
 
 _WARP_SCALAR = {torch.float32: wp.float32, torch.float64: wp.float64}
 
@@ -21,10 +22,11 @@ _WARP_SCALAR = {torch.float32: wp.float32, torch.float64: wp.float64}
 class WarpVectorEnv(VectorEnv):
     """``num_envs`` environments simulated together by Warp kernels, with torch tensors in and out.
 
-    This class owns what every env shares: batching, the bridge from Warp's tape to torch autograd (one
-    :class:`~warp_envs.autograd.WarpStepFunction` per step), autoreset, seeding, input checks and episode
-    statistics. A subclass supplies its physics and reward as Warp kernels through :meth:`launch_step`
-    and :meth:`launch_observe`, and its initial-state distribution through :meth:`sample_initial_state`.
+    This class owns what every env shares: batching, the bridge from Warp to torch autograd (one
+    :class:`~warp_envs.autograd.WarpStepFunction` per step with gradients), autoreset, seeding, input checks and
+    episode statistics. A subclass supplies its physics and reward as Warp kernels through :meth:`step_kernel` (a
+    step that is one kernel, the fast path) or :meth:`launch_step`, its observation through :meth:`launch_observe`,
+    and its initial-state distribution through :meth:`sample_initial_state`.
     The contract an algorithm relies on is documented in :mod:`warp_envs.protocol`.
 
     :param num_envs: number of environments simulated together
@@ -93,13 +95,37 @@ class WarpVectorEnv(VectorEnv):
         self._generator = torch.Generator(device=self.device)
         self._generator.manual_seed(int(np.random.SeedSequence().generate_state(1)[0]))
         self._state = torch.zeros(self.num_envs, self.state_dim, **tensor_options)
+        # The episode counters are replaced, never changed in place: info["episode"] hands them out without a copy.
         self._elapsed_steps = torch.zeros(self.num_envs, dtype=torch.int64, device=self.device)
         self._episode_return = torch.zeros(self.num_envs, **tensor_options)
+        # An upper bound, known on the host, of every env's elapsed steps: below the time limit no env can be
+        # truncated, so a step need not look at the counters (no comparison, no host sync, no restart).
+        self._elapsed_bound = 0
+        # Actions of a 1-d action space already have the kernels' (num_envs, act_dim) shape.
+        self._flatten_actions = len(single_action_space.shape) != 1
+        self._action_shape = (self.num_envs, *single_action_space.shape)
+        self._kernel_step: KernelStep | None = None
+        self._kernel_step_built = False
         self._has_reset = False
 
     # ----------------------------------------------------------------------------------------------
     # What a subclass provides
     # ----------------------------------------------------------------------------------------------
+    def step_kernel(self) -> tuple[wp.Kernel, Sequence[Any]] | None:
+        """The step as one kernel over the envs, for envs whose step is one: ``(kernel, params)``, or ``None``.
+
+        The kernel is launched as ``kernel(state, action, *params, next_state, obs, reward)``, with a last output
+        ``terminated`` when :attr:`can_terminate`. It must write every entry of ``next_state``, ``obs`` (of
+        ``next_state``) and ``reward``; ``params`` are constants. Actions arrive as the caller passed them: the kernel
+        clips them to the action space itself (:func:`~warp_envs.kernels.common.clip_action` has torch.clamp's
+        derivative), which saves a torch op and, with gradients, an autograd node per step.
+
+        An env that supplies it runs its steps from recorded launches (:class:`~warp_envs.autograd.KernelStep`), with
+        the kernel's adjoint as backward pass and no tape, and needs no :meth:`launch_step`. The default, ``None``,
+        keeps :meth:`launch_step` on a tape.
+        """
+        return None
+
     def launch_step(
         self,
         state: wp.array,
@@ -112,9 +138,14 @@ class WarpVectorEnv(VectorEnv):
         """Launch the kernels of one step: fill ``next_state``, ``obs`` (of ``next_state``), ``reward`` and ``terminated``.
 
         Any intermediate array must be allocated here, fresh for every call (the tape keeps references).
-        Actions arrive already clipped to the action space.
+        Actions arrive already clipped to the action space. The default launches :meth:`step_kernel`.
         """
-        raise NotImplementedError
+        spec = self.step_kernel()
+        if spec is None:
+            raise NotImplementedError
+        kernel, params = spec
+        outputs = [next_state, obs, reward, terminated] if self.can_terminate else [next_state, obs, reward]
+        self.launch(kernel, [state, action, *params], outputs)
 
     def launch_observe(self, state: wp.array, obs: wp.array) -> None:
         """Launch the kernel that writes the observation of ``state`` into ``obs``."""
@@ -132,6 +163,27 @@ class WarpVectorEnv(VectorEnv):
         on a tape. The default, ``None``, keeps the bridge's own path.
         """
         return None
+
+    def kernel_step(self) -> KernelStep | None:
+        """:return: the recorded launches of :meth:`step_kernel` (made on first use), or ``None`` without one"""
+        if not self._kernel_step_built:
+            spec = self.step_kernel()
+            if spec is not None:
+                kernel, params = spec
+                act_dim = int(np.prod(self.single_action_space.shape))
+                self._kernel_step = KernelStep(
+                    kernel,
+                    params,
+                    self.num_envs,
+                    self.state_dim,
+                    act_dim,
+                    self.obs_dim,
+                    self.dtype,
+                    self.device,
+                    writes_terminated=self.can_terminate,
+                )
+            self._kernel_step_built = True
+        return self._kernel_step
 
     # ----------------------------------------------------------------------------------------------
     # Helpers for subclasses
@@ -168,8 +220,9 @@ class WarpVectorEnv(VectorEnv):
         initial = self.sample_initial_state(self.num_envs, self._generator)
         if mask is None:
             self._state = initial
-            self._elapsed_steps.zero_()
-            self._episode_return.zero_()
+            self._elapsed_steps = torch.zeros_like(self._elapsed_steps)
+            self._episode_return = torch.zeros_like(self._episode_return)
+            self._elapsed_bound = 0
         else:
             if not self._has_reset:
                 raise RuntimeError("reset with a reset_mask needs a full reset() first")
@@ -177,8 +230,8 @@ class WarpVectorEnv(VectorEnv):
             if mask.shape != (self.num_envs,):
                 raise ValueError(f"reset_mask must have shape ({self.num_envs},), got {tuple(mask.shape)}")
             self._state = torch.where(mask[:, None], initial, self._state.detach())
-            self._elapsed_steps.masked_fill_(mask, 0)
-            self._episode_return.masked_fill_(mask, 0.0)
+            self._elapsed_steps = self._elapsed_steps.masked_fill(mask, 0)
+            self._episode_return = self._episode_return.masked_fill(mask, 0.0)
         self._has_reset = True
         return self.observe(self._state.detach()), {}
 
@@ -191,35 +244,44 @@ class WarpVectorEnv(VectorEnv):
         if not self._has_reset:
             raise RuntimeError(f"{type(self).__name__}.step() called before reset()")
         self._check_actions(actions)
-        actions = torch.clamp(actions.reshape(self.num_envs, -1), self._action_low, self._action_high)
-        next_state, obs, reward, terminated = WarpStepFunction.apply(self, self._state, actions)
-        self._elapsed_steps += 1
-        if self.max_episode_steps is None:
-            truncated = torch.zeros_like(terminated)
-        else:
-            truncated = self._elapsed_steps >= self.max_episode_steps
+        next_state, obs, reward, terminated = apply_step(self, self._state, self._clip_actions(actions))
+        elapsed = self._elapsed_steps = self._elapsed_steps + 1
+        episode_return = self._episode_return = self._episode_return + reward.detach()
+        self._elapsed_bound += 1
+        limit = self.max_episode_steps
+        may_truncate = limit is not None and self._elapsed_bound >= limit
+        truncated = elapsed >= limit if may_truncate else torch.zeros_like(terminated)
         done = terminated | truncated
-        self._episode_return += reward.detach()
         info: dict[str, Any] = {
-            "episode": {"r": self._episode_return.clone(), "l": self._elapsed_steps.clone()},
+            "episode": {"r": episode_return, "l": elapsed},
             "_episode": done,
+            "final_obs": obs,
+            "_final_obs": done,
         }
-        info["final_obs"] = obs
-        info["_final_obs"] = done
-        may_end = self.can_terminate or self.max_episode_steps is not None
-        # On a GPU the restart is computed every step rather than branched on, so that the GPU need not wait
-        # for the host; on the CPU the check is free.
-        if self.autoreset and may_end and (self.device.type != "cpu" or bool(done.any())):
+        # On a GPU the restart is computed every step an env may end rather than branched on, so that the GPU need
+        # not wait for the host; on the CPU the check is free.
+        if self.autoreset and (self.can_terminate or may_truncate) and (self.device.type != "cpu" or bool(done.any())):
             restart = self.sample_initial_state(self.num_envs, self._generator)
             obs = torch.where(done[:, None], self.observe(restart), obs)
             next_state = torch.where(done[:, None], restart, next_state)
-            self._elapsed_steps.masked_fill_(done, 0)
-            self._episode_return.masked_fill_(done, 0.0)
+            self._elapsed_steps = elapsed.masked_fill(done, 0)
+            self._episode_return = episode_return.masked_fill(done, 0.0)
+            # Reading the counters back waits for a GPU; an env that cannot terminate restarts only at the time
+            # limit, so this happens about once an episode there.
+            if self.device.type == "cpu" or not self.can_terminate:
+                self._elapsed_bound = int(self._elapsed_steps.max())
         self._state = next_state
         return obs, reward, terminated, truncated, info
 
     def close(self, **kwargs: Any) -> None:
         self.closed = True
+
+    def __getstate__(self) -> dict[str, Any]:
+        # Recorded launches hold ctypes descriptors, which neither copy nor pickle; a copy records its own.
+        state = self.__dict__.copy()
+        state["_kernel_step"] = None
+        state["_kernel_step_built"] = False
+        return state
 
     # ----------------------------------------------------------------------------------------------
     # State access and gradient windows
@@ -265,14 +327,21 @@ class WarpVectorEnv(VectorEnv):
         """
         self._check_tensor("state", state, (self.num_envs, self.state_dim))
         self._check_actions(actions)
-        actions = torch.clamp(actions.reshape(self.num_envs, -1), self._action_low, self._action_high)
-        return WarpStepFunction.apply(self, state, actions)
+        return apply_step(self, state, self._clip_actions(actions))
 
     # ----------------------------------------------------------------------------------------------
     # Input checks
     # ----------------------------------------------------------------------------------------------
     def _check_actions(self, actions: Any) -> None:
-        self._check_tensor("actions", actions, (self.num_envs, *self.single_action_space.shape))
+        self._check_tensor("actions", actions, self._action_shape)
+
+    def _clip_actions(self, actions: torch.Tensor) -> torch.Tensor:
+        """:return: ``(num_envs, act_dim)`` actions, clipped to the action space unless :meth:`step_kernel` clips them"""
+        if self._flatten_actions:
+            actions = actions.reshape(self.num_envs, -1)
+        if self.kernel_step() is not None:
+            return actions
+        return torch.clamp(actions, self._action_low, self._action_high)
 
     def _check_tensor(self, name: str, value: Any, shape: tuple[int, ...]) -> None:
         cls = type(self).__name__
@@ -287,7 +356,9 @@ class WarpVectorEnv(VectorEnv):
             raise TypeError(f"{cls}: {name} must have dtype {self.dtype} (the env's dtype), got {value.dtype}")
         if value.device != self.device:
             raise ValueError(f"{cls}: {name} must be on the env's device {self.device}, got {value.device}")
-        if self.check_finite and not bool(torch.isfinite(value).all()):
+        # A finite sum means finite entries (a NaN or an infinity would propagate into it), and one host read of
+        # a sum is cheaper than isfinite().all(); only an overflowing sum of finite values needs the full check.
+        if self.check_finite and not math.isfinite(value.detach().sum()) and not bool(torch.isfinite(value).all()):
             bad = (~torch.isfinite(value.detach().reshape(value.shape[0], -1))).any(dim=1).nonzero().flatten()
             raise ValueError(f"{cls}: {name} contain NaN or infinite values (envs {bad[:10].tolist()})")
 

@@ -8,6 +8,8 @@ from typing import Any
 
 import warp as wp
 
+from warp_envs.kernels.common import clip_action
+
 
 @wp.func
 def acrobot_wrap(x: Any):
@@ -85,6 +87,7 @@ def acrobot_step(
     max_vel_1: Any,
     max_vel_2: Any,
     torque_cost: Any,
+    max_torque: Any,
     next_state: wp.array2d(dtype=Any),
     obs: wp.array2d(dtype=Any),
     reward: wp.array(dtype=Any),
@@ -94,8 +97,9 @@ def acrobot_step(
     s1 = state[i, 1]
     s2 = state[i, 2]
     s3 = state[i, 3]
-    # The base class has already clipped the torque to [-1, 1]; it is held constant over dt, as in Gymnasium.
-    torque = action[i, 0]
+    # Clipped here rather than by the base class (one torch op and autograd node less per step); the torque is
+    # held constant over dt, as in Gymnasium.
+    torque = clip_action(action[i, 0], -max_torque, max_torque)
     two = type(dt)(2.0)
     # Gymnasium's rk4 over the single interval [0, dt].
     dt2 = dt / two

@@ -8,7 +8,7 @@ from typing import Any
 
 import warp as wp
 
-from warp_envs.kernels.common import angle_normalize
+from warp_envs.kernels.common import angle_normalize, clip_action
 
 
 @wp.func
@@ -29,6 +29,7 @@ def cartpole_step(
     total_mass: Any,
     length: Any,
     polemass_length: Any,
+    max_action: Any,
     force_mag: Any,
     tau: Any,
     semi_implicit: int,
@@ -45,8 +46,8 @@ def cartpole_step(
     x_dot = state[i, 1]
     theta = state[i, 2]
     theta_dot = state[i, 3]
-    # The base class has already clipped the action to [-1, 1].
-    force = action[i, 0] * force_mag
+    # Clipped here rather than by the base class: one torch op and autograd node less per step.
+    force = clip_action(action[i, 0], -max_action, max_action) * force_mag
     costheta = wp.cos(theta)
     sintheta = wp.sin(theta)
     # Gymnasium's expressions, term for term and in its order, so that float64 results agree to rounding.

@@ -7,7 +7,7 @@ from typing import Any
 
 import warp as wp
 
-from warp_envs.kernels.common import angle_normalize
+from warp_envs.kernels.common import angle_normalize, clip_action
 
 
 @wp.func
@@ -34,7 +34,10 @@ def pendulum_step(
     i = wp.tid()
     theta = state[i, 0]
     theta_dot = state[i, 1]
-    torque = wp.clamp(action[i, 0], -max_torque, max_torque)
+    # clip_action is the action space's clip, which the base class leaves to the kernel. The wp.clamp after it
+    # changes no value: it is the kernel's own clip from before, kept so that the gradient stays what it was
+    # (0 at exactly +max_torque, where wp.clamp's derivative is 0).
+    torque = wp.clamp(clip_action(action[i, 0], -max_torque, max_torque), -max_torque, max_torque)
     # The cost is that of the state before the step, as in Gymnasium.
     cost = angle_normalize(theta) * angle_normalize(theta) + type(theta)(0.1) * theta_dot * theta_dot
     cost = cost + type(theta)(0.001) * torque * torque

@@ -47,14 +47,17 @@ class AntVectorEnv(LocomotionVectorEnv):
       and the horizontal direction to the target at x = 10000.
     - Action (8): in ``[-1, 1]``, times 200 N m, in joint order ``hip_1, ankle_1, ..., hip_4, ankle_4``.
     - Reward: ``vx + 0.1 up + heading + (z - 0.27)``. Termination: ``z < 0.27``. Time limit 1000 steps of 1/60 s,
-      16 substeps.
+      24 substeps (DFlex: 16; see below).
     - Initial state: torso at ``(0, 0, 0.75)``, upright, legs at ``[0, 1, 0, -1, 0, -1, 0, 1]``; with DFlex's
       ``stochastic_init`` noise: position +-0.1, a rotation of up to pi/24 about a random axis, joints +-0.2,
       velocities +-0.25 (uniform).
 
     Deviations from DFlex: z is up (DFlex was y-up, so its quaternion observation held the fixed rotation to y-up;
     ours is the identity at rest); the physics is Newton's Featherstone with contacts detected once per control step;
-    the free joint has no armature (DFlex's loader added 0.05 to every dof); Newton's penalty contact differs in detail.
+    the free joint has no armature (DFlex's loader added 0.05 to every dof); Newton's penalty contact differs in detail;
+    24 substeps instead of DFlex's 16: at 16, with this contact (kd 1e4 at dt = 1/960 s), the derivative of the step
+    is unstable through ground contact, and ``|dR/du|`` over 32-step windows grew to 1e7-1e15 in 3-7% of the envs' windows
+    (random and trained policies, 64 envs; ``docs/locomotion.md``); at 24 the largest was 35 (median 0.7).
 
     :param num_envs: number of ants simulated together
     :param device: ``"cpu"`` or ``"cuda:N"``
@@ -65,7 +68,7 @@ class AntVectorEnv(LocomotionVectorEnv):
     :param recompute: step-level recompute of the physics in the backward pass (saves the tape's memory); ``None``:
         on when ``graph_capture`` is
     :param stochastic_init: whether initial states get DFlex's noise
-    :param substeps: physics substeps per control step (DFlex: 16)
+    :param substeps: physics substeps per control step (default 24; DFlex: 16, whose gradients explode here)
     :param use_tile_gemm: whether Featherstone's mass matrix uses Warp's tile kernels
     :param action_strength: torque [N m] per unit action (DFlex: 200)
     :param graph_capture: replay each control step from captured graphs (CUDA graphs, or Warp's CPU graphs);
@@ -81,6 +84,8 @@ class AntVectorEnv(LocomotionVectorEnv):
     )
     stores_previous_action = True
     actuated_dofs = tuple(range(6, 14))
+    # DFlex's 16 substeps make the step's derivative unstable through contact (see the class docstring)
+    default_substeps = 24
     rest_joint_angles = (0.0, 1.0, 0.0, -1.0, 0.0, -1.0, 0.0, 1.0)
     start_height = 0.75
     termination_height = 0.27
