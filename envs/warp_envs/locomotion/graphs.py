@@ -1,9 +1,11 @@
-"""CUDA-graph execution of a locomotion control step (``cuda_graph=True``).
+"""Graph-captured execution of a locomotion control step (``graph_capture``, on by default; CUDA graphs on a GPU,
+Warp's CPU graphs on the CPU).
 
-A control step launches ~20 kernels per substep (16 substeps for Hopper and Ant), and its backward as many again:
+A control step launches ~20 kernels per substep (16 substeps for Hopper, 24 for Ant), and its backward as many again:
 without graphs the step is bound by Python and launch latency (an H100 spends ~10 ms per forward step and ~57 ms per
-forward+backward, at 64 envs as at 1024). With ``recompute=True`` only one step is ever on a tape, so one set of
-buffers can serve every step, and the step's launches can be captured once and replayed:
+forward+backward, at 64 envs as at 1024; on the 2-core CPU graphs make a Hopper step at 8 envs 17x faster). With
+``recompute=True`` only one step is ever on a tape, so one set of buffers can serve every step, and the step's
+launches can be captured once and replayed:
 
 - **graph A**, the forward step without a tape, into the env's scratch buffers (the path a step without gradients
   takes anyway), used by every forward pass;
@@ -25,8 +27,8 @@ default stream, the legacy one, cannot be captured) and launched on torch's curr
 If a capture fails, the env warns once and keeps running the same kernels into the same buffers without graphs
 (:attr:`GraphedStep.capture_error` says why).
 
-Warp 1.19 can also capture on the CPU (its APIC graphs); the tests use that, and ``capture=False`` (the same buffers,
-launched normally), to check this module without a GPU. The env itself accepts ``cuda_graph=True`` on CUDA only.
+On the CPU, Warp captures its APIC graphs; the tests also use ``capture=False`` (the same buffers, launched normally)
+to check this module against the plain recompute path.
 """
 
 from __future__ import annotations
@@ -53,8 +55,8 @@ class GraphedStep:
     ``persistent_step()``. Use it from one torch stream at a time: its buffers are shared by all calls.
 
     :param env: the env whose step this runs
-    :param capture: whether to capture graphs (on CUDA; on the CPU, Warp's APIC graphs, for tests). ``False`` runs
-        the same kernels into the same persistent buffers without capture
+    :param capture: whether to capture graphs (CUDA graphs, or Warp's APIC graphs on the CPU). ``False`` runs the
+        same kernels into the same persistent buffers without capture
     """
 
     def __init__(self, env: LocomotionVectorEnv, capture: bool = True) -> None:
