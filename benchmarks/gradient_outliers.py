@@ -28,6 +28,8 @@ import torch
 import warp as wp
 from common import machine, print_table, write_json
 
+from sb3_rpo.rpo import window_returns
+
 
 def window_gradients(
     env, policy, horizon: int, gamma: float, random_std: float, bootstrap: bool = False
@@ -39,7 +41,7 @@ def window_gradients(
     """
     env.start_gradient_window()
     obs = env.observe(env.get_state())
-    actions_u, rewards, terminated_t, done_t = [], [], [], []
+    actions_u, rewards, next_values, terminated_t, done_t = [], [], [], [], []
     with torch.enable_grad():
         for _ in range(horizon):
             if policy is None:
@@ -50,18 +52,16 @@ def window_gradients(
                 mean, std = mean.detach(), std.detach()
             u = (mean + std * torch.randn_like(mean)).requires_grad_(True)
             obs, reward, terminated, truncated, info = env.step(torch.tanh(u))
+            value = torch.zeros_like(reward)
             if bootstrap:
-                closes = truncated & ~terminated if len(rewards) < horizon - 1 else ~terminated
                 value = policy.target_values(policy.normalize(info["final_obs"].to(torch.float32)))
-                reward = reward + torch.where(closes, gamma * value, torch.zeros_like(value))
             actions_u.append(u)
             rewards.append(reward)
+            next_values.append(torch.where(terminated, torch.zeros_like(value), value))
             terminated_t.append(terminated)
             done_t.append(terminated | truncated)
-        total, discount = torch.zeros(env.num_envs, device=env.device), torch.ones(env.num_envs, device=env.device)
-        for t in range(horizon):
-            total = total + discount * rewards[t]
-            discount = torch.where(done_t[t], torch.ones_like(discount), discount * gamma)
+        # RPO's own window return: the discount restarts at episode starts, segments closed by their bootstrap
+        total = window_returns(torch.stack(rewards), torch.stack(next_values), torch.stack(done_t), gamma)
         dR_du = torch.autograd.grad(total.sum(), actions_u)
     env.start_gradient_window()
     norms = torch.stack(dR_du).double().norm(dim=-1)

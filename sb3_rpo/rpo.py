@@ -479,11 +479,6 @@ class RPO(OnPolicyAlgorithm):
             returns = window_returns(torch.stack(rewards), next_values, torch.stack(dones_t), self.gamma)
             # Step 3: one backward pass gives the total derivative dR/du_t of every step; nothing reaches .grad.
             dR_du = torch.autograd.grad(returns.sum(), actions_u)
-        # dR/du is taken: the window's graph (every step's tape and buffers) must not outlive it through the carried
-        # state, the callback's locals or the lists below.
-        torch_env.start_gradient_window()
-        # Rebound rather than deleted: callback.locals still has these names from the last step and keeps what they held.
-        actions_u, rewards, final_obs = [], [], []
 
         rollout_buffer.dR_du.copy_(torch.stack(dR_du))
         rollout_buffer.next_values.copy_(next_values.detach())
@@ -520,7 +515,6 @@ class RPO(OnPolicyAlgorithm):
             # Frozen during the rollout, updated after it (rpo.md step 1), from the usable windows only: one blown-up
             # env's observations would otherwise inflate the running variance for the rest of training.
             policy.obs_normalizer.update(raw[:, usable])
-        returns = returns.detach()
         self._end_window(torch_env, obs, dones, episodes, callback, locals())
         callback.on_rollout_end()
         return True
@@ -558,7 +552,11 @@ class RPO(OnPolicyAlgorithm):
         callback: BaseCallback,
         rollout_locals: dict[str, Any],
     ) -> None:
-        """Close a window (whole or stopped by a callback): episodes to the logger, the next start, no graph kept."""
+        """Close a window (whole or stopped by a callback): episodes to the logger, the next start, no graph kept.
+
+        Once dR/du is taken, the window's graph (every step's tape and buffers) must not outlive it through the carried
+        state or the callback's locals.
+        """
         torch_env.start_gradient_window()
         self._record_episodes(episodes)
         self._last_obs_tensor = obs.detach()
