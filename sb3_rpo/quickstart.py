@@ -24,6 +24,7 @@ from stable_baselines3.common.utils import LinearSchedule
 from sb3_rpo.rpo import RPO
 from sb3_rpo.shac import SHAC
 from sb3_rpo.vec_env import make_differentiable_vec_env
+from warp_envs import set_warp_verbose
 
 #: tuned settings per (algo, env id): the quickstart's defaults, equal to hyperparams/<algo>.yml
 SETTINGS: dict[tuple[str, str], dict[str, Any]] = {
@@ -89,7 +90,10 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser.add_argument("--eval-every", type=int, default=1024, help="env steps between evaluations")
     parser.add_argument("--eval-episodes", type=int, default=32)
     parser.add_argument("--out", type=Path, default=None)
+    parser.add_argument("--verbose", action="store_true", help="show Warp's kernel-module messages")
     args = parser.parse_args(argv)
+    # importing warp_envs made Warp quiet (its per-module lines would land inside the table)
+    set_warp_verbose(args.verbose)
     if (args.algo, args.env) not in SETTINGS:
         known = ", ".join(f"{algo} on {env}" for algo, env in SETTINGS)
         parser.error(f"no tuned settings for {args.algo} on {args.env}; the quickstart knows {known} (sb3_rpo.zoo: all envs)")

@@ -38,6 +38,8 @@ class SB3VecEnvAdapter(VecEnv):
         self.last_obs_tensor: torch.Tensor | None = None
         self._start_time = time.time()
         super().__init__(env.num_envs, env.single_observation_space, env.single_action_space)
+        # VecVideoRecorder and rl-zoo3 read the frame rate here
+        self.metadata["render_fps"] = getattr(env, "metadata", {}).get("render_fps", 30)
 
     @property
     def device(self) -> torch.device:
@@ -109,7 +111,10 @@ class SB3VecEnvAdapter(VecEnv):
         return [wrapper_class is Monitor for _ in self._get_indices(indices)]
 
     def get_images(self) -> Sequence[np.ndarray | None]:
-        return [None for _ in range(self.num_envs)]
+        # every env, as SB3's VecEnvs do (render() tiles them): make the env with few envs to record a video
+        if self.render_mode != "rgb_array":
+            return [None for _ in range(self.num_envs)]
+        return list(self.torch_env.render(range(self.num_envs)))
 
     def _to_numpy_obs(self, obs: torch.Tensor) -> np.ndarray:
         return obs.detach().cpu().numpy().astype(self.observation_space.dtype)

@@ -1,6 +1,6 @@
-"""rl-zoo3 and Optuna for RPO, SHAC and PPO on the Warp envs: ``python -m sb3_rpo.zoo train|enjoy <rl-zoo3 arguments>``.
+"""rl-zoo3 and Optuna for RPO, SHAC and PPO on the Warp envs: ``python -m sb3_rpo.zoo train|enjoy|record_video <args>``.
 
-The same as rl-zoo3's ``train`` and ``enjoy`` (every argument of theirs works), with these differences:
+The same as rl-zoo3's ``train``, ``enjoy`` and ``record_video`` (every argument of theirs works), with these differences:
 
 - ``rpo`` and ``shac`` are in rl-zoo3's algorithm table, with Optuna samplers and trial converters
   (:mod:`sb3_rpo.zoo_samplers`);
@@ -13,6 +13,9 @@ The same as rl-zoo3's ``train`` and ``enjoy`` (every argument of theirs works), 
 - a few rl-zoo3 rough edges are handled: ``--trial-id 0``, trials of killed workers left ``RUNNING``, trials that
   diverge (pruned rather than ending the worker), workers racing to create a new database's tables, and errors
   that say what to do;
+- ``enjoy`` shows the env in a window (``render_mode="human"``) where there is a display, and runs with
+  ``--no-render`` where there is none; ``record_video`` writes an MP4 (SB3's ``VecVideoRecorder``), or with ``--gif``
+  an animated GIF (``--gif-width`` pixels wide), of a trained model; both need the ``render`` extra;
 - rl-zoo3's plot scripts are passed through (``plot_train``, ``all_plots``, ``plot_from_file``), with ``--save FILE``
   to write the figures rather than show them.
 
@@ -31,6 +34,7 @@ import importlib.util
 import inspect
 import os
 import random
+import runpy
 import socket
 import sys
 import sysconfig
@@ -41,6 +45,8 @@ from pathlib import Path
 from typing import Any
 
 import gymnasium
+import numpy as np
+import stable_baselines3.common.vec_env as sb3_vec_env
 import torch
 import yaml
 from stable_baselines3.common.monitor import ResultsWriter
@@ -51,6 +57,7 @@ try:
     import optuna
     import rl_zoo3.enjoy
     import rl_zoo3.train
+    import rl_zoo3.utils
     from huggingface_sb3 import EnvironmentName
     from optuna.trial import TrialState
     from rl_zoo3.exp_manager import ExperimentManager
@@ -64,6 +71,7 @@ from sb3_rpo.rpo import RPO, NonFiniteTrainingError
 from sb3_rpo.shac import SHAC
 from sb3_rpo.vec_env import SB3VecEnvAdapter, make_differentiable_vec_env
 from sb3_rpo.zoo_samplers import convert_rpo_params, convert_shac_params, sample_rpo_params, sample_shac_params, suggest_n_envs
+from warp_envs.rendering import has_display
 
 #: the algorithms this package adds to rl-zoo3: name -> (class, sampler, converter)
 ZOO_ALGOS: dict[str, tuple[type, Callable, Callable]] = {
@@ -80,7 +88,7 @@ SCHEDULE_KEYS = ("critic_learning_rate", "clip_range_low", "clip_range_high")
 #: name of the data-files folder of an installed wheel (``<prefix>/share/sb3-rpo/hyperparams``)
 _DATA_FOLDER = ("share", "sb3-rpo", "hyperparams")
 
-COMMANDS = ("train", "enjoy")
+COMMANDS = ("train", "enjoy", "record_video")
 #: rl-zoo3's plot scripts, passed through (with ``--save FILE``)
 PLOT_COMMANDS = ("plot_train", "all_plots", "plot_from_file")
 
@@ -531,8 +539,11 @@ def _batched_test_env(create_test_env: Callable[..., VecEnv]) -> Callable[..., V
             return create_test_env(env_id, n_envs, *args, **kwargs)
         names = ("stats_path", "seed", "log_dir", "should_render", "hyperparams", "env_kwargs", "vec_env_cls")
         kwargs.update(zip(names, args, strict=False))
-        env_kwargs = {key: value for key, value in (kwargs.get("env_kwargs") or {}).items() if key != "render_mode"}
-        batched = make_batched_env(env_id, n_envs, "cpu", kwargs.get("seed", 0), env_kwargs, kwargs.get("log_dir"))
+        env_kwargs = dict(kwargs.get("env_kwargs") or {})
+        # rl-zoo3 asks for "human" through should_render (create_test_env), record_video for "rgb_array" in env_kwargs
+        render_mode = env_kwargs.pop("render_mode", "human" if kwargs.get("should_render", True) else None)
+        batched_kwargs = env_kwargs if render_mode is None else {**env_kwargs, "render_mode": render_mode}
+        batched = make_batched_env(env_id, n_envs, "cpu", kwargs.get("seed", 0), batched_kwargs, kwargs.get("log_dir"))
         kwargs.update(env_kwargs=env_kwargs, should_render=False, vec_env_cls=_handing_over(batched))
         return create_test_env(env_id, n_envs, **kwargs)
 
@@ -563,13 +574,49 @@ def _check_trained_model(args: argparse.Namespace) -> None:
 # --------------------------------------------------------------------------------------------------
 # Command line
 # --------------------------------------------------------------------------------------------------
+def _gif_arguments(argv: Sequence[str]) -> tuple[list[str], int | None]:
+    """:return: ``argv`` without this bridge's ``--gif [--gif-width N]`` and the GIF's width (``None``: no ``--gif``)"""
+    parser = argparse.ArgumentParser(add_help=False)
+    parser.add_argument("--gif", action="store_true")
+    parser.add_argument("--gif-width", type=int, default=None)
+    known, rest = parser.parse_known_args(argv)
+    if known.gif_width is not None and not known.gif:
+        raise ZooConfigError("--gif-width goes with --gif (an MP4 keeps the frames' size)")
+    if known.gif_width is not None and known.gif_width < 1:
+        raise ZooConfigError(f"--gif-width must be a positive number of pixels, got {known.gif_width}")
+    if not known.gif:
+        return rest, None
+    return rest, known.gif_width or 0
+
+
+def _gif_recorder(width: int) -> type:
+    """SB3's ``VecVideoRecorder`` writing an animated GIF (Pillow) instead of an MP4 (moviepy); ``width`` 0 keeps the
+    frames' width."""
+    from stable_baselines3.common.vec_env import VecVideoRecorder
+
+    from sb3_rpo.video import write_gif
+
+    class GifVideoRecorder(VecVideoRecorder):
+        def _start_video_recorder(self) -> None:
+            super()._start_video_recorder()
+            self.video_path = str(Path(self.video_path).with_suffix(".gif"))
+
+        def _stop_recording(self) -> None:
+            if self.recorded_frames:  # step_wait has said where
+                write_gif(self.video_path, np.stack(self.recorded_frames), self.frames_per_sec, width or None)
+            self.recorded_frames = []
+            self.recording = False
+
+    return GifVideoRecorder
+
+
 def _peek(command: str, argv: Sequence[str]) -> argparse.Namespace:
     """The arguments the bridge needs before rl-zoo3 parses the command line (with rl-zoo3's defaults)."""
     parser = argparse.ArgumentParser(add_help=False)
     parser.add_argument("--algo", default="ppo")
     parser.add_argument("--env", default="CartPole-v1")
     parser.add_argument("--gym-packages", nargs="+", default=[])
-    if command == "enjoy":
+    if command in ("enjoy", "record_video"):
         parser.add_argument("-f", "--folder", default="rl-trained-agents")
         parser.add_argument("--exp-id", type=int, default=0)
         parser.add_argument("--load-best", action="store_true")
@@ -603,7 +650,7 @@ def _argv(program: str, argv: Sequence[str]) -> Iterator[None]:
 def run(command: str, argv: Sequence[str]) -> None:
     """Run rl-zoo3's ``train`` or ``enjoy`` with the bridge in place.
 
-    :param command: ``"train"`` or ``"enjoy"``
+    :param command: ``"train"``, ``"enjoy"`` or ``"record_video"``
     :param argv: rl-zoo3's arguments of that command
     :raises ZooConfigError: for an unknown env id, an algorithm/env mismatch, a missing YAML entry or model
     """
@@ -620,12 +667,26 @@ def run(command: str, argv: Sequence[str]) -> None:
             rl_zoo3.train.train()
     elif command == "enjoy":
         _check_trained_model(peeked)
-        if is_differentiable_id(peeked.env) and not peeked.no_render:
-            print(f"{peeked.env} does not render: running with --no-render")
+        if is_differentiable_id(peeked.env) and not peeked.no_render and not has_display():
+            print(
+                f"no display to show {peeked.env} in: running with --no-render "
+                f"(`sb3-rpo-zoo record_video --algo {peeked.algo} --env {peeked.env} ...` writes a video instead)"
+            )
             argv.append("--no-render")
         batched = _batched_test_env(rl_zoo3.enjoy.create_test_env)
         with _patched(rl_zoo3.enjoy, "create_test_env", batched), _argv(program, argv):
             rl_zoo3.enjoy.enjoy()
+    elif command == "record_video":
+        _check_trained_model(peeked)
+        argv, gif_width = _gif_arguments(argv)
+        # record_video is a script: it runs as __main__ and binds create_test_env from rl_zoo3.utils when it starts
+        batched = _batched_test_env(rl_zoo3.utils.create_test_env)
+        with contextlib.ExitStack() as stack:
+            stack.enter_context(_patched(rl_zoo3.utils, "create_test_env", batched))
+            if gif_width is not None:
+                stack.enter_context(_patched(sb3_vec_env, "VecVideoRecorder", _gif_recorder(gif_width)))
+            stack.enter_context(_argv(program, argv))
+            runpy.run_module("rl_zoo3.record_video", run_name="__main__", alter_sys=False)
     else:
         raise ZooConfigError(f"unknown command {command!r}: use one of {', '.join(COMMANDS)}")
 
@@ -674,20 +735,21 @@ def plot(command: str, argv: Sequence[str]) -> list[str]:
     return written
 
 
-USAGE = """usage: sb3-rpo-zoo {train,enjoy} [rl-zoo3 arguments]   (or: python -m sb3_rpo.zoo ...)
+USAGE = """usage: sb3-rpo-zoo {train,enjoy,record_video} [rl-zoo3 arguments]   (or: python -m sb3_rpo.zoo ...)
        sb3-rpo-zoo {plot_train,all_plots,plot_from_file} [rl-zoo3 arguments] [--save FILE]
 
 rl-zoo3's train and enjoy, with rpo and shac, this package's hyperparams/ and the Warp envs natively batched;
 rl-zoo3's plot scripts, which can write their figures to a file.
   sb3-rpo-zoo train --algo rpo --env WarpPendulum-v0 -f logs
   sb3-rpo-zoo enjoy --algo rpo --env WarpPendulum-v0 -f logs
+  sb3-rpo-zoo record_video --algo rpo --env WarpPendulum-v0 -f logs -n 200 -o videos [--gif [--gif-width 240]]
   sb3-rpo-zoo train --algo rpo --env WarpPendulum-v0 -optimize --storage study.log --study-name rpo-pendulum
   sb3-rpo-zoo plot_train -a rpo -e WarpPendulum-v0 -f logs --save curve.png
 `sb3-rpo-zoo train --help` lists rl-zoo3's arguments; docs/zoo.md has more."""
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """The console script ``sb3-rpo-zoo``: ``sb3-rpo-zoo train|enjoy <rl-zoo3 arguments>``.
+    """The console script ``sb3-rpo-zoo``: ``sb3-rpo-zoo train|enjoy|record_video <rl-zoo3 arguments>``.
 
     :param argv: the arguments after the program name (``sys.argv[1:]`` when None)
     :return: the exit status

@@ -223,12 +223,14 @@ def test_rpo_and_shac_learn_pendulum_in_a_few_thousand_steps(trained):
     assert shac_last > shac_first + 300
 
 
-def test_enjoy_evaluates_the_trained_model(trained, capsys):
+def test_enjoy_evaluates_the_trained_model(trained, capsys, monkeypatch):
     folder = trained["rpo"][0]
+    for name in ("DISPLAY", "WAYLAND_DISPLAY"):  # no window, even where the tests run on a desktop
+        monkeypatch.delenv(name, raising=False)
     capsys.readouterr()
     assert _zoo("enjoy", "--algo", "rpo", "--env", "WarpPendulum-v0", "-f", folder, "-n", 400, "--seed", 3) == 0
     out = capsys.readouterr().out
-    assert "does not render: running with --no-render" in out
+    assert "no display to show WarpPendulum-v0 in: running with --no-render" in out
     rewards = [float(r) for r in re.findall(r"Episode Reward: (-?[\d.]+)", out)]
     assert len(rewards) == 2 and "2 Episodes" in out
     # the same model on the same seeded env, evaluated here, gives the same episodes
@@ -365,7 +367,7 @@ def test_a_diverging_trial_is_pruned_not_fatal(monkeypatch):
 # ------------------------------------------------------------------------------------------------
 def test_python_m_and_the_console_script_run_the_bridge(tmp_path):
     module = subprocess.run([sys.executable, "-m", "sb3_rpo.zoo", "--help"], capture_output=True, text=True, cwd=tmp_path)
-    assert module.returncode == 0 and "sb3-rpo-zoo {train,enjoy}" in module.stdout
+    assert module.returncode == 0 and "sb3-rpo-zoo {train,enjoy,record_video}" in module.stdout
     script = Path(sys.executable).with_name("sb3-rpo-zoo")
     if not script.exists():
         pytest.skip("the console script is not installed (pip install -e '.[zoo]' installs it)")

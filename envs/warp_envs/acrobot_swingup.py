@@ -10,6 +10,7 @@ import warp as wp
 from gymnasium import spaces
 
 from warp_envs.kernels.acrobot import acrobot_observe, acrobot_step
+from warp_envs.rendering import GymnasiumRenderer, gymnasium_renderer
 from warp_envs.single_env import WarpSingleEnv
 from warp_envs.vector_env import WarpVectorEnv
 
@@ -39,6 +40,7 @@ class AcrobotSwingUpVectorEnv(WarpVectorEnv):
     :param max_episode_steps: time limit (500 as in ``Acrobot-v1``); ``None`` for no limit
     :param autoreset: whether finished envs restart inside ``step``
     :param check_finite: whether ``step`` raises on non-finite actions
+    :param render_mode: ``None``, ``"rgb_array"`` or ``"human"``: drawn by Gymnasium's own renderer (the ``render`` extra)
     :param dt: time step (s) of the RK4 step
     :param link_length_1: length of link 1 (m)
     :param link_length_2: length of link 2 (m); as in ``Acrobot-v1`` it enters only the tip height (the reward)
@@ -52,6 +54,7 @@ class AcrobotSwingUpVectorEnv(WarpVectorEnv):
 
     state_names = ("theta1", "theta2", "dtheta1", "dtheta2")
     can_terminate = False
+    render_fps = 15
     max_vel_1 = 4 * np.pi
     max_vel_2 = 9 * np.pi
     #: weight of the squared torque in the reward
@@ -67,6 +70,7 @@ class AcrobotSwingUpVectorEnv(WarpVectorEnv):
         max_episode_steps: int | None = 500,
         autoreset: bool = True,
         check_finite: bool = True,
+        render_mode: str | None = None,
         dt: float = 0.2,
         link_length_1: float = 1.0,
         link_length_2: float = 1.0,
@@ -94,6 +98,7 @@ class AcrobotSwingUpVectorEnv(WarpVectorEnv):
             max_episode_steps=max_episode_steps,
             autoreset=autoreset,
             check_finite=check_finite,
+            render_mode=render_mode,
             single_observation_space=spaces.Box(-high, high, dtype=np.float32),
             single_action_space=spaces.Box(-self.max_torque, self.max_torque, shape=(1,), dtype=np.float32),
         )
@@ -122,6 +127,11 @@ class AcrobotSwingUpVectorEnv(WarpVectorEnv):
 
     def sample_initial_state(self, num: int, generator: torch.Generator) -> torch.Tensor:
         return self.uniform(num, [-0.1] * 4, [0.1] * 4, generator)
+
+    def make_renderer(self, render_mode: str) -> GymnasiumRenderer:
+        """``Acrobot-v1``'s renderer (our state is its ``state``), with this env's link lengths."""
+        env = gymnasium_renderer("AcrobotEnv", render_mode, LINK_LENGTH_1=self.link_length_1, LINK_LENGTH_2=self.link_length_2)
+        return GymnasiumRenderer(env, lambda state: state)
 
 
 class AcrobotSwingUpEnv(WarpSingleEnv):

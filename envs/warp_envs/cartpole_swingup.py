@@ -10,6 +10,7 @@ import warp as wp
 from gymnasium import spaces
 
 from warp_envs.kernels.cartpole import cartpole_observe, cartpole_step
+from warp_envs.rendering import GymnasiumRenderer, gymnasium_renderer
 from warp_envs.single_env import WarpSingleEnv
 from warp_envs.vector_env import WarpVectorEnv
 
@@ -40,6 +41,7 @@ class CartPoleSwingUpVectorEnv(WarpVectorEnv):
     :param max_episode_steps: time limit (500 as in ``CartPole-v1``); ``None`` for no limit
     :param autoreset: whether finished envs restart inside ``step``
     :param check_finite: whether ``step`` raises on non-finite actions
+    :param render_mode: ``None``, ``"rgb_array"`` or ``"human"``: drawn by Gymnasium's own renderer (the ``render`` extra)
     :param gravity: gravitational acceleration (m/s^2)
     :param masscart: mass of the cart (kg)
     :param masspole: mass of the pole (kg)
@@ -51,6 +53,7 @@ class CartPoleSwingUpVectorEnv(WarpVectorEnv):
 
     state_names = ("x", "x_dot", "theta", "theta_dot")
     can_terminate = False
+    render_fps = 50
     #: reward weights of the squared angle, angular velocity, position and velocity (DFlex's)
     angle_cost = 1.0
     angular_velocity_cost = 0.1
@@ -58,6 +61,10 @@ class CartPoleSwingUpVectorEnv(WarpVectorEnv):
     velocity_cost = 0.1
     #: bound of the action space ``[-max_action, max_action]``
     max_action = 1.0
+    #: half the width (m) of the rendered view (``CartPole-v1``'s ``x_threshold``, 2.4 there)
+    render_view = 3.0
+    #: cart position (m) beyond which the rendered view follows the cart
+    render_x_limit = 2.7
 
     def __init__(
         self,
@@ -67,6 +74,7 @@ class CartPoleSwingUpVectorEnv(WarpVectorEnv):
         max_episode_steps: int | None = 500,
         autoreset: bool = True,
         check_finite: bool = True,
+        render_mode: str | None = None,
         gravity: float = 9.8,
         masscart: float = 1.0,
         masspole: float = 0.1,
@@ -95,6 +103,7 @@ class CartPoleSwingUpVectorEnv(WarpVectorEnv):
             max_episode_steps=max_episode_steps,
             autoreset=autoreset,
             check_finite=check_finite,
+            render_mode=render_mode,
             single_observation_space=spaces.Box(-high, high, dtype=np.float32),
             single_action_space=spaces.Box(-self.max_action, self.max_action, shape=(1,), dtype=np.float32),
         )
@@ -122,6 +131,19 @@ class CartPoleSwingUpVectorEnv(WarpVectorEnv):
         noise = self.uniform(num, [-0.05] * 4, [0.05] * 4, generator)
         hanging = torch.tensor([0.0, 0.0, np.pi, 0.0], dtype=self.dtype, device=self.device)
         return noise + hanging
+
+    def make_renderer(self, render_mode: str) -> GymnasiumRenderer:
+        """``CartPole-v1``'s renderer, with this env's pole length and a view of +-``render_view`` m: at ``CartPole-v1``'s
+        +-2.4 m its scale draws a hanging pole below the frame. This track has no limit, so a cart beyond
+        +-``render_x_limit`` is drawn at that edge (the view follows it)."""
+        env = gymnasium_renderer("CartPoleEnv", render_mode, length=self.length, x_threshold=self.render_view)
+        limit = self.render_x_limit
+
+        def to_gym_state(state: np.ndarray) -> np.ndarray:
+            x, x_dot, theta, theta_dot = state
+            return np.array([np.clip(x, -limit, limit), x_dot, theta, theta_dot])
+
+        return GymnasiumRenderer(env, to_gym_state)
 
 
 class CartPoleSwingUpEnv(WarpSingleEnv):

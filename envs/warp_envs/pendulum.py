@@ -10,6 +10,7 @@ import warp as wp
 from gymnasium import spaces
 
 from warp_envs.kernels.pendulum import pendulum_observe, pendulum_step
+from warp_envs.rendering import GymnasiumRenderer, gymnasium_renderer
 from warp_envs.single_env import WarpSingleEnv
 from warp_envs.vector_env import WarpVectorEnv
 
@@ -32,11 +33,13 @@ class PendulumVectorEnv(WarpVectorEnv):
     :param max_episode_steps: time limit (200 as in ``Pendulum-v1``); ``None`` for no limit
     :param autoreset: whether finished envs restart inside ``step``
     :param check_finite: whether ``step`` raises on non-finite actions
+    :param render_mode: ``None``, ``"rgb_array"`` or ``"human"``: drawn by Gymnasium's own renderer (the ``render`` extra)
     :param g: gravitational acceleration (``Pendulum-v1``'s ``g``)
     """
 
     state_names = ("theta", "theta_dot")
     can_terminate = False
+    render_fps = 30
     max_speed = 8.0
     max_torque = 2.0
     dt = 0.05
@@ -51,6 +54,7 @@ class PendulumVectorEnv(WarpVectorEnv):
         max_episode_steps: int | None = 200,
         autoreset: bool = True,
         check_finite: bool = True,
+        render_mode: str | None = None,
         g: float = 10.0,
     ) -> None:
         self.g = float(g)
@@ -62,6 +66,7 @@ class PendulumVectorEnv(WarpVectorEnv):
             max_episode_steps=max_episode_steps,
             autoreset=autoreset,
             check_finite=check_finite,
+            render_mode=render_mode,
             single_observation_space=spaces.Box(-high, high, dtype=np.float32),
             single_action_space=spaces.Box(-self.max_torque, self.max_torque, shape=(1,), dtype=np.float32),
         )
@@ -75,6 +80,14 @@ class PendulumVectorEnv(WarpVectorEnv):
 
     def sample_initial_state(self, num: int, generator: torch.Generator) -> torch.Tensor:
         return self.uniform(num, [-np.pi, -1.0], [np.pi, 1.0], generator)
+
+    def make_renderer(self, render_mode: str) -> GymnasiumRenderer:
+        """``Pendulum-v1``'s renderer: our state is its ``state``; the torque arrow is drawn when the action is known."""
+        return GymnasiumRenderer(gymnasium_renderer("PendulumEnv", render_mode), lambda state: state, _set_last_torque)
+
+
+def _set_last_torque(env: Any, action: np.ndarray | None) -> None:
+    env.last_u = None if action is None else float(np.clip(action[0], -env.max_torque, env.max_torque))
 
 
 class PendulumEnv(WarpSingleEnv):

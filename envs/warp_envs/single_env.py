@@ -8,6 +8,7 @@ import gymnasium
 import numpy as np
 import torch
 
+from warp_envs.rendering import RENDER_MODES
 from warp_envs.vector_env import WarpVectorEnv
 
 
@@ -18,24 +19,36 @@ class WarpSingleEnv(gymnasium.Env):
     the env itself never truncates and never resets by itself. A subclass names its vector env in
     ``vector_env_class``.
 
-    :param render_mode: only ``None`` is supported
+    :param render_mode: ``None``, ``"rgb_array"`` (:meth:`render` returns a frame) or ``"human"`` (a window, shown
+        at every step, where there is a display); needs the ``render`` extra
+    :param width: frame width in pixels (robots only; the classic envs are drawn at Gymnasium's size)
+    :param height: frame height in pixels (robots only)
     :param kwargs: physics parameters, passed to the vector env's constructor
     """
 
     vector_env_class: ClassVar[type[WarpVectorEnv]]
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": []}
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": list(RENDER_MODES)}
 
-    def __init__(self, render_mode: str | None = None, **kwargs: Any) -> None:
-        if render_mode is not None:
-            raise ValueError(f"{type(self).__name__} does not render; render_mode must be None, got {render_mode!r}")
+    def __init__(
+        self, render_mode: str | None = None, width: int | None = None, height: int | None = None, **kwargs: Any
+    ) -> None:
+        self.vector_env = self.vector_env_class(
+            num_envs=1, device="cpu", max_episode_steps=None, autoreset=False, render_mode=render_mode, **kwargs
+        )
+        if width is not None or height is not None:
+            self.vector_env.set_render_size(width, height)
         self.render_mode = render_mode
-        self.vector_env = self.vector_env_class(num_envs=1, device="cpu", max_episode_steps=None, autoreset=False, **kwargs)
+        self.metadata = {**type(self).metadata, "render_fps": self.vector_env.render_fps}
         self.observation_space = self.vector_env.single_observation_space
         self.action_space = self.vector_env.single_action_space
+        self._last_action: np.ndarray | None = None
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
         super().reset(seed=seed)
         obs, _ = self.vector_env.reset(seed=seed, options=options)
+        self._last_action = None
+        if self.render_mode == "human":
+            self.render()
         return self._to_numpy(obs[0]), {}
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict]:
@@ -47,7 +60,25 @@ class WarpSingleEnv(gymnasium.Env):
         actions = torch.as_tensor(array, dtype=self.vector_env.dtype).reshape(1, *self.action_space.shape)
         with torch.no_grad():
             obs, reward, terminated, _, _ = self.vector_env.step(actions)
+        self._last_action = array.astype(np.float64).reshape(-1)
+        if self.render_mode == "human":
+            self.render()
         return self._to_numpy(obs[0]), float(reward[0]), bool(terminated[0]), False, {}
+
+    def render(self) -> np.ndarray | None:
+        """Draw the env's current state (the vector env's :meth:`~warp_envs.WarpVectorEnv.render`).
+
+        :return: an ``(H, W, 3)`` uint8 frame with ``render_mode="rgb_array"``; ``None`` otherwise
+        """
+        if self.render_mode is None:
+            return self.vector_env.render()
+        actions = None if self._last_action is None else self._last_action[None]
+        frames = self.vector_env.render_frames([0], actions)
+        return None if frames is None else frames[0]
+
+    def close(self) -> None:
+        self.vector_env.close()
+        super().close()
 
     @property
     def state(self) -> np.ndarray:

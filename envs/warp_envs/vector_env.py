@@ -15,6 +15,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from warp_envs.autograd import KernelStep, PersistentStep, apply_step, warp_on_torch_stream, warp_view
+from warp_envs.rendering import RENDER_MODES, FrameWindow, check_render_mode
 
 _WARP_SCALAR = {torch.float32: wp.float32, torch.float64: wp.float64}
 
@@ -42,9 +43,15 @@ class WarpVectorEnv(VectorEnv):
         kernels on a tape just before its backward. Saves the tape's intermediate arrays at the cost of a second forward.
     :param single_observation_space: observation space of one env (set by the subclass)
     :param single_action_space: action space of one env (set by the subclass)
+    :param render_mode: ``None``, ``"rgb_array"`` (:meth:`render` returns frames) or ``"human"`` (a window, where there
+        is a display); rendering needs the ``render`` extra
     """
 
-    metadata: ClassVar[dict[str, Any]] = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": []}
+    metadata: ClassVar[dict[str, Any]] = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": list(RENDER_MODES)}
+    #: frames per second of a video of this env (``metadata["render_fps"]``)
+    render_fps: ClassVar[int] = 30
+    #: the library :meth:`make_renderer` draws with (checked when a render mode is asked for)
+    render_backend: ClassVar[str] = "pygame"
     is_differentiable: ClassVar[bool] = True
     #: names of the columns of :meth:`get_state`, in order
     state_names: ClassVar[tuple[str, ...]] = ()
@@ -62,7 +69,9 @@ class WarpVectorEnv(VectorEnv):
         single_observation_space: spaces.Box,
         single_action_space: spaces.Box,
         recompute: bool = False,
+        render_mode: str | None = None,
     ) -> None:
+        check_render_mode(render_mode, type(self).__name__, self.render_backend)
         if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
         if dtype not in _WARP_SCALAR:
@@ -87,7 +96,10 @@ class WarpVectorEnv(VectorEnv):
         self.action_space = batch_space(single_action_space, self.num_envs)
         self.obs_dim = int(np.prod(single_observation_space.shape))
         self.state_dim = len(self.state_names)
-        self.render_mode = None
+        self.render_mode = render_mode
+        self.metadata = {**type(self).metadata, "render_fps": self.render_fps}
+        self._renderer: Any = None
+        self._window: FrameWindow | None = None
 
         tensor_options = {"dtype": dtype, "device": self.device}
         self._action_low = torch.as_tensor(single_action_space.low, **tensor_options)
@@ -154,6 +166,12 @@ class WarpVectorEnv(VectorEnv):
     def sample_initial_state(self, num: int, generator: torch.Generator) -> torch.Tensor:
         """:return: ``(num, state_dim)`` initial states drawn with ``generator`` on the env's device"""
         raise NotImplementedError
+
+    def make_renderer(self, render_mode: str) -> Any:
+        """:return: an object drawing one env: ``draw(state, action=None)`` takes a float64 numpy row of
+        :meth:`get_state` (and optionally that env's last action) and returns an ``(H, W, 3)`` uint8 frame, or
+        ``None`` where it shows the frame itself (``"human"``); ``close()`` frees it. See :mod:`warp_envs.rendering`."""
+        raise NotImplementedError(f"{type(self).__name__} does not render")
 
     def persistent_step(self) -> PersistentStep | None:
         """Optional hook: an object that runs the step in buffers of its own (CUDA graphs), used when ``recompute``.
@@ -249,7 +267,9 @@ class WarpVectorEnv(VectorEnv):
         episode_return = self._episode_return = self._episode_return + reward.detach()
         self._elapsed_bound += 1
         limit = self.max_episode_steps
-        may_truncate = limit is not None and self._elapsed_bound >= limit
+        # On the CPU a host-side bound on the episodes' ages tells when no env can reach the limit (free to keep); on a
+        # GPU keeping it would mean reading the ages back, which waits for the device, so truncation is computed.
+        may_truncate = limit is not None and (self.device.type != "cpu" or self._elapsed_bound >= limit)
         truncated = elapsed >= limit if may_truncate else torch.zeros_like(terminated)
         done = terminated | truncated
         info: dict[str, Any] = {
@@ -266,22 +286,90 @@ class WarpVectorEnv(VectorEnv):
             next_state = torch.where(done[:, None], restart, next_state)
             self._elapsed_steps = elapsed.masked_fill(done, 0)
             self._episode_return = episode_return.masked_fill(done, 0.0)
-            # Reading the counters back waits for a GPU; an env that cannot terminate restarts only at the time
-            # limit, so this happens about once an episode there.
-            if self.device.type == "cpu" or not self.can_terminate:
+            if self.device.type == "cpu":
                 self._elapsed_bound = int(self._elapsed_steps.max())
         self._state = next_state
         return obs, reward, terminated, truncated, info
 
     def close(self, **kwargs: Any) -> None:
+        self.close_renderer()
         self.closed = True
 
     def __getstate__(self) -> dict[str, Any]:
         # Recorded launches hold ctypes descriptors, which neither copy nor pickle; a copy records its own.
+        # Renderers hold OpenGL contexts and windows, which do not either: a copy opens its own when it renders.
         state = self.__dict__.copy()
         state["_kernel_step"] = None
         state["_kernel_step_built"] = False
+        state["_renderer"] = None
+        state["_window"] = None
         return state
+
+    # ----------------------------------------------------------------------------------------------
+    # Rendering
+    # ----------------------------------------------------------------------------------------------
+    def render(self, env_indices: int | Sequence[int] | None = None) -> np.ndarray | None:
+        """Draw envs from their current state (:meth:`get_state`), without touching the simulation or its gradients.
+
+        :param env_indices: the env (an int) or envs to draw; ``None`` draws env 0
+        :return: with ``render_mode="rgb_array"``, a ``(len(env_indices), H, W, 3)`` uint8 array (``(1, H, W, 3)``
+            for one index); ``None`` with ``"human"`` (env ``env_indices[0]`` is shown in a window) or without a
+            render mode (Gymnasium's warning is given)
+        """
+        if self.render_mode is None:
+            gymnasium.logger.warn(
+                f"{type(self).__name__}.render() called without a render_mode; make the env with "
+                'render_mode="rgb_array" (frames) or render_mode="human" (a window)'
+            )
+            return None
+        indices = self._render_indices(env_indices)
+        if self.render_mode == "human":
+            indices = indices[:1]
+        return self.render_frames(indices)
+
+    def render_frames(self, indices: Sequence[int], actions: np.ndarray | None = None) -> np.ndarray | None:
+        """:meth:`render` for checked ``indices``, with optionally the last action of each (Pendulum draws it)."""
+        # A detached copy on the host: drawing reads numbers only and never enters an autograd graph.
+        states = self._state.detach()[list(indices)].to("cpu", torch.float64).numpy()
+        if self._renderer is None:
+            self._renderer = self.make_renderer(self.render_mode)
+        frames = [self._renderer.draw(state, None if actions is None else actions[i]) for i, state in enumerate(states)]
+        if self.render_mode == "human":
+            if frames[0] is not None:
+                if self._window is None:
+                    self._window = FrameWindow(type(self).__name__, self.render_fps)
+                self._window.show(frames[0])
+            return None
+        return np.stack(frames)
+
+    def set_render_size(self, width: int | None, height: int | None) -> None:
+        """Set the frame size of :meth:`render` (``None`` keeps a side as it is); only where the renderer allows it.
+
+        :raises ValueError: for this class: the classic envs are drawn at the size of Gymnasium's renderers
+        """
+        raise ValueError(f"{type(self).__name__} is drawn by Gymnasium's renderer at its own size: omit width and height")
+
+    def close_renderer(self) -> None:
+        """Free the renderer and close its window, if any (the next :meth:`render` opens them again)."""
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+        if self._window is not None:
+            self._window.close()
+            self._window = None
+
+    def _render_indices(self, env_indices: int | Sequence[int] | None) -> list[int]:
+        if env_indices is None:
+            return [0]
+        indices = [env_indices] if isinstance(env_indices, (int, np.integer)) else list(env_indices)
+        if not indices:
+            raise ValueError(f"{type(self).__name__}.render: env_indices is empty")
+        for index in indices:
+            if not isinstance(index, (int, np.integer)) or isinstance(index, bool) or not 0 <= index < self.num_envs:
+                raise ValueError(
+                    f"{type(self).__name__}.render: env indices must be integers in [0, {self.num_envs}), got {env_indices!r}"
+                )
+        return [int(index) for index in indices]
 
     # ----------------------------------------------------------------------------------------------
     # State access and gradient windows

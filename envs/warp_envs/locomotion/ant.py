@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import torch
 from gymnasium import spaces
 
 from warp_envs.kernels.locomotion import ant_reward, floating_base_observe
 from warp_envs.locomotion.base import LocomotionVectorEnv, joint_state_names, newton
+from warp_envs.rendering import free_joint_to_mujoco, import_mujoco
 from warp_envs.single_env import WarpSingleEnv
 
 _LEGS = ("hip_1", "ankle_1", "hip_2", "ankle_2", "hip_3", "ankle_3", "hip_4", "ankle_4")
@@ -75,6 +78,7 @@ class AntVectorEnv(LocomotionVectorEnv):
         ``None``: on unless ``recompute=False``
     :param cuda_graph: deprecated alias of ``graph_capture``
     :param mass_matrix_interval: substeps between assemblies of the mass matrix (1: every substep, as DFlex)
+    :param render_mode: ``None``, ``"rgb_array"`` or ``"human"``: drawn by MuJoCo from the model file (``render`` extra)
     """
 
     state_names = joint_state_names(
@@ -84,6 +88,7 @@ class AntVectorEnv(LocomotionVectorEnv):
     )
     stores_previous_action = True
     actuated_dofs = tuple(range(6, 14))
+    render_camera = {"distance": 5.0, "elevation": -25.0, "lookat_height": 0.4}
     # DFlex's 16 substeps make the step's derivative unstable through contact (see the class docstring)
     default_substeps = 24
     rest_joint_angles = (0.0, 1.0, 0.0, -1.0, 0.0, -1.0, 0.0, 1.0)
@@ -109,6 +114,7 @@ class AntVectorEnv(LocomotionVectorEnv):
         graph_capture: bool | None = None,
         cuda_graph: bool | None = None,
         mass_matrix_interval: int = 1,
+        render_mode: str | None = None,
     ) -> None:
         self.action_strength = float(action_strength)
         super().__init__(
@@ -127,6 +133,7 @@ class AntVectorEnv(LocomotionVectorEnv):
             graph_capture=graph_capture,
             cuda_graph=cuda_graph,
             mass_matrix_interval=mass_matrix_interval,
+            render_mode=render_mode,
         )
         self._up_index = 11 + 2 * (self.coord_count - 7)
 
@@ -164,6 +171,15 @@ class AntVectorEnv(LocomotionVectorEnv):
             [obs, action, bad, self.act_dim, self._up_index, float(self.termination_height), 0.1, 1.0, 0.0],
             [reward, terminated],
         )
+
+    def mujoco_spec(self) -> Any:
+        import newton.examples
+
+        # The file's density is left as it is: drawing reads only its geometry.
+        return import_mujoco().MjSpec.from_file(newton.examples.get_asset("nv_ant.xml"))
+
+    def mujoco_qpos(self, joint_q: np.ndarray) -> np.ndarray:
+        return free_joint_to_mujoco(joint_q)
 
     def sample_initial_state(self, num: int, generator: torch.Generator) -> torch.Tensor:
         state = self.rest_state().expand(num, -1).clone()

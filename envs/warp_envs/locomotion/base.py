@@ -41,6 +41,7 @@ from warp_envs.kernels.locomotion import (
     write_joint_forces,
 )
 from warp_envs.locomotion.graphs import GraphedStep
+from warp_envs.rendering import MujocoRenderer, import_mujoco
 from warp_envs.vector_env import WarpVectorEnv
 
 try:
@@ -255,6 +256,9 @@ class LocomotionVectorEnv(WarpVectorEnv):
         ``None`` (default): on unless ``recompute=False``. Where a capture fails the env warns once and runs the same
         kernels without graphs
     :param cuda_graph: deprecated alias of ``graph_capture`` (from when graphs were CUDA-only)
+    :param render_mode: ``None``, ``"rgb_array"`` or ``"human"``: the robot's model file drawn by MuJoCo's offscreen
+        renderer from :meth:`get_state`, a camera following it from the side (the ``render`` extra; frame size:
+        :meth:`set_render_size`, 480 x 480 by default as Gymnasium's MuJoCo envs)
     """
 
     #: control period [s] (DFlex: 60 Hz)
@@ -265,6 +269,12 @@ class LocomotionVectorEnv(WarpVectorEnv):
     stores_previous_action: ClassVar[bool] = False
     #: per-env indices (into the env's dofs) of the actuated joints, in action order
     actuated_dofs: ClassVar[tuple[int, ...]] = ()
+    render_backend = "mujoco"
+    #: the control rate: a video plays in real time
+    render_fps = 60
+    #: the body the rendering camera follows, and the camera's distance (m), elevation (degrees) and look-at height (m)
+    render_track_body: ClassVar[str] = "torso"
+    render_camera: ClassVar[dict[str, float]] = {"distance": 4.0, "elevation": -15.0, "lookat_height": 0.8}
 
     def __init__(
         self,
@@ -283,6 +293,7 @@ class LocomotionVectorEnv(WarpVectorEnv):
         graph_capture: bool | None = None,
         cuda_graph: bool | None = None,
         mass_matrix_interval: int = 1,
+        render_mode: str | None = None,
     ) -> None:
         if dtype != torch.float32:
             raise TypeError(f"{type(self).__name__} simulates with Newton, which is float32 only; got dtype {dtype}")
@@ -297,7 +308,9 @@ class LocomotionVectorEnv(WarpVectorEnv):
             single_observation_space=single_observation_space,
             single_action_space=single_action_space,
             recompute=recompute,
+            render_mode=render_mode,
         )
+        self.render_width, self.render_height = 480, 480
         #: whether control steps replay captured graphs (:mod:`warp_envs.locomotion.graphs`)
         self.graph_capture = graph_capture
         self.stochastic_init = bool(stochastic_init)
@@ -362,6 +375,14 @@ class LocomotionVectorEnv(WarpVectorEnv):
 
     def action_gains(self) -> Sequence[float]:
         """:return: the torque per unit action of each actuated dof"""
+        raise NotImplementedError
+
+    def mujoco_spec(self) -> Any:
+        """:return: a ``mujoco.MjSpec`` of the model file :meth:`build_robot` loads, for drawing"""
+        raise NotImplementedError
+
+    def mujoco_qpos(self, joint_q: np.ndarray) -> np.ndarray:
+        """:return: MuJoCo's ``qpos`` of the model of :meth:`mujoco_spec` for one env's ``joint_q`` (float64)"""
         raise NotImplementedError
 
     def launch_task(self, obs: wp.array, action: wp.array, bad: wp.array, reward: wp.array, terminated: wp.array) -> None:
@@ -484,6 +505,22 @@ class LocomotionVectorEnv(WarpVectorEnv):
         self.launch_observe(next_state, obs)
         self.launch_task(obs, action, bad, reward, terminated)
 
+    # ----------------------------------------------------------------------------------------------
+    # Rendering
+    # ----------------------------------------------------------------------------------------------
+    def make_renderer(self, render_mode: str) -> _RobotRenderer:
+        return _RobotRenderer(self)
+
+    def set_render_size(self, width: int | None, height: int | None) -> None:
+        """Set the frame size of :meth:`render` in pixels (``None`` keeps a side as it is)."""
+        for name, value in (("width", width), ("height", height)):
+            if value is not None and (not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < 1):
+                raise ValueError(f"{type(self).__name__}: render {name} must be a positive integer, got {value!r}")
+        self.render_width = int(width) if width is not None else self.render_width
+        self.render_height = int(height) if height is not None else self.render_height
+        # the offscreen buffer has the old size: the next render makes a new one
+        self.close_renderer()
+
     @property
     def cuda_graph(self) -> bool:
         """Deprecated alias of :attr:`graph_capture`."""
@@ -589,3 +626,32 @@ def joint_state_names(
 ) -> tuple[str, ...]:
     """:return: flat-state column names ``joint_names + velocity_names + ("prev_" + a for a in action_names)``"""
     return (*joint_names, *velocity_names, *(f"prev_action_{name}" for name in action_names))
+
+
+class _RobotRenderer:
+    """Draws one env of a :class:`LocomotionVectorEnv`: its ``joint_q`` as MuJoCo's ``qpos``, through
+    :class:`~warp_envs.rendering.MujocoRenderer`."""
+
+    def __init__(self, env: LocomotionVectorEnv) -> None:
+        import_mujoco()
+        self.env = env
+        with warnings.catch_warnings():
+            # Gymnasium's half_cheetah.xml uses a compiler attribute MuJoCo has deprecated; drawing does not read masses.
+            warnings.filterwarnings("ignore", message=".*deprecated.*", category=UserWarning)
+            self.mujoco = MujocoRenderer(
+                env.mujoco_spec(),
+                env.render_width,
+                env.render_height,
+                env.render_track_body,
+                **env.render_camera,
+            )
+
+    def qpos(self, state: np.ndarray) -> np.ndarray:
+        """:return: MuJoCo's ``qpos`` of one row of the env's flat state"""
+        return self.env.mujoco_qpos(np.asarray(state[: self.env.coord_count], dtype=np.float64))
+
+    def draw(self, state: np.ndarray, action: np.ndarray | None = None) -> np.ndarray:
+        return self.mujoco.draw(self.qpos(state))
+
+    def close(self) -> None:
+        self.mujoco.close()

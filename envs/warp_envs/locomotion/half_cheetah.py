@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from typing import Any
 
 import gymnasium
 import numpy as np
@@ -12,6 +13,7 @@ from gymnasium import spaces
 
 from warp_envs.kernels.locomotion import planar_observe, planar_run_reward
 from warp_envs.locomotion.base import LocomotionVectorEnv, joint_state_names, newton
+from warp_envs.rendering import import_mujoco
 from warp_envs.single_env import WarpSingleEnv
 
 #: Gymnasium's bundled MuJoCo model, the one DFlex's half_cheetah.xml was derived from
@@ -58,12 +60,14 @@ class HalfCheetahVectorEnv(LocomotionVectorEnv):
         ``None``: on unless ``recompute=False``
     :param cuda_graph: deprecated alias of ``graph_capture``
     :param mass_matrix_interval: substeps between assemblies of the mass matrix (1: every substep, as DFlex)
+    :param render_mode: ``None``, ``"rgb_array"`` or ``"human"``: drawn by MuJoCo from the model file (``render`` extra)
     """
 
     state_names = joint_state_names(
         ("rootx", "rootz", "rooty", *_JOINTS), ("rootx_dot", "rootz_dot", "rooty_dot", *(f"{n}_dot" for n in _JOINTS))
     )
     actuated_dofs = (3, 4, 5, 6, 7, 8)
+    render_camera = {"distance": 4.0, "elevation": -10.0, "lookat_height": 0.5}
     #: height of the root joint's anchor above the ground [m] (DFlex's), and ``rootz`` at rest
     root_height = 1.0
     start_rootz = -0.2
@@ -88,6 +92,7 @@ class HalfCheetahVectorEnv(LocomotionVectorEnv):
         graph_capture: bool | None = None,
         cuda_graph: bool | None = None,
         mass_matrix_interval: int = 1,
+        render_mode: str | None = None,
     ) -> None:
         self.action_strength = float(action_strength)
         super().__init__(
@@ -106,6 +111,7 @@ class HalfCheetahVectorEnv(LocomotionVectorEnv):
             graph_capture=graph_capture,
             cuda_graph=cuda_graph,
             mass_matrix_interval=mass_matrix_interval,
+            render_mode=render_mode,
         )
 
     def build_robot(self) -> newton.ModelBuilder:
@@ -141,6 +147,15 @@ class HalfCheetahVectorEnv(LocomotionVectorEnv):
             [obs, action, bad, self.act_dim, self.velocity_obs_index, float(self.action_penalty)],
             [reward, terminated],
         )
+
+    def mujoco_spec(self) -> Any:
+        return import_mujoco().MjSpec.from_file(HALF_CHEETAH_XML)
+
+    def mujoco_qpos(self, joint_q: np.ndarray) -> np.ndarray:
+        qpos = joint_q.copy()
+        # Our rootz is measured from the anchor we moved to root_height (build_robot); MuJoCo's from the torso's 0.7 m.
+        qpos[1] += self.root_height - 0.7
+        return qpos
 
     def sample_initial_state(self, num: int, generator: torch.Generator) -> torch.Tensor:
         state = self.rest_state().expand(num, -1).clone()

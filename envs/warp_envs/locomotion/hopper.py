@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from typing import Any
 
 import gymnasium
 import numpy as np
@@ -11,6 +12,7 @@ from gymnasium import spaces
 
 from warp_envs.kernels.locomotion import hopper_reward, planar_observe
 from warp_envs.locomotion.base import LocomotionVectorEnv, joint_state_names, newton
+from warp_envs.rendering import import_mujoco
 from warp_envs.single_env import WarpSingleEnv
 
 #: Gymnasium's bundled MuJoCo model, the one DFlex's hopper.xml was derived from
@@ -53,6 +55,7 @@ class HopperVectorEnv(LocomotionVectorEnv):
         ``None``: on unless ``recompute=False``
     :param cuda_graph: deprecated alias of ``graph_capture``
     :param mass_matrix_interval: substeps between assemblies of the mass matrix (1: every substep, as DFlex)
+    :param render_mode: ``None``, ``"rgb_array"`` or ``"human"``: drawn by MuJoCo from the model file (``render`` extra)
     """
 
     state_names = joint_state_names(
@@ -60,6 +63,7 @@ class HopperVectorEnv(LocomotionVectorEnv):
         ("rootx_dot", "rootz_dot", "rooty_dot", "thigh_dot", "leg_dot", "foot_dot"),
     )
     actuated_dofs = (3, 4, 5)
+    render_camera = {"distance": 4.0, "elevation": -10.0, "lookat_height": 1.0}
     termination_height = -0.45
     height_tolerance = 0.15
     max_angle = np.pi / 6.0
@@ -81,6 +85,7 @@ class HopperVectorEnv(LocomotionVectorEnv):
         graph_capture: bool | None = None,
         cuda_graph: bool | None = None,
         mass_matrix_interval: int = 1,
+        render_mode: str | None = None,
     ) -> None:
         self.action_strength = float(action_strength)
         super().__init__(
@@ -99,6 +104,7 @@ class HopperVectorEnv(LocomotionVectorEnv):
             graph_capture=graph_capture,
             cuda_graph=cuda_graph,
             mass_matrix_interval=mass_matrix_interval,
+            render_mode=render_mode,
         )
 
     def build_robot(self) -> newton.ModelBuilder:
@@ -141,6 +147,15 @@ class HopperVectorEnv(LocomotionVectorEnv):
             ],
             [reward, terminated],
         )
+
+    def mujoco_spec(self) -> Any:
+        return import_mujoco().MjSpec.from_file(HOPPER_XML)
+
+    def mujoco_qpos(self, joint_q: np.ndarray) -> np.ndarray:
+        qpos = joint_q.copy()
+        # MuJoCo's rootz slide has ref 1.25: its coordinate is the torso's height, ours the height relative to the start.
+        qpos[1] += 1.25
+        return qpos
 
     def sample_initial_state(self, num: int, generator: torch.Generator) -> torch.Tensor:
         state = self.rest_state().expand(num, -1).clone()

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import torch
 from gymnasium import spaces
@@ -9,6 +11,7 @@ from gymnasium import spaces
 from warp_envs.kernels.locomotion import floating_base_observe, humanoid_reward
 from warp_envs.locomotion.ant import quat_from_angle_axis, quat_mul
 from warp_envs.locomotion.base import LocomotionVectorEnv, joint_state_names, newton
+from warp_envs.rendering import free_joint_to_mujoco, import_mujoco
 from warp_envs.single_env import WarpSingleEnv
 
 #: the 21 hinges in the file's (and DFlex's, and Newton's dof) order
@@ -99,6 +102,7 @@ class HumanoidVectorEnv(LocomotionVectorEnv):
         ``None``: on unless ``recompute=False``
     :param cuda_graph: deprecated alias of ``graph_capture``
     :param mass_matrix_interval: substeps between assemblies of the mass matrix (1: every substep, as DFlex)
+    :param render_mode: ``None``, ``"rgb_array"`` or ``"human"``: drawn by MuJoCo from the model file (``render`` extra)
     """
 
     default_substeps = 48
@@ -109,6 +113,7 @@ class HumanoidVectorEnv(LocomotionVectorEnv):
     )
     stores_previous_action = True
     actuated_dofs = tuple(range(6, 27))
+    render_camera = {"distance": 4.0, "elevation": -10.0, "lookat_height": 1.0}
     start_height = 1.35
     termination_height = 0.74
     height_tolerance = 0.1
@@ -133,6 +138,7 @@ class HumanoidVectorEnv(LocomotionVectorEnv):
         graph_capture: bool | None = None,
         cuda_graph: bool | None = None,
         mass_matrix_interval: int = 1,
+        render_mode: str | None = None,
     ) -> None:
         self.motor_scale = float(motor_scale)
         super().__init__(
@@ -151,6 +157,7 @@ class HumanoidVectorEnv(LocomotionVectorEnv):
             graph_capture=graph_capture,
             cuda_graph=cuda_graph,
             mass_matrix_interval=mass_matrix_interval,
+            render_mode=render_mode,
         )
         self._up_index = 11 + 2 * (self.coord_count - 7)
 
@@ -205,6 +212,19 @@ class HumanoidVectorEnv(LocomotionVectorEnv):
             ],
             [reward, terminated],
         )
+
+    def mujoco_spec(self) -> Any:
+        import newton.examples
+
+        spec = import_mujoco().MjSpec.from_file(newton.examples.get_asset("nv_humanoid.xml"))
+        # Its touch sensors name sites the file does not define (Newton's importer never reads them); MuJoCo would
+        # refuse to compile them, and drawing needs no sensor.
+        for sensor in list(spec.sensors):
+            spec.delete(sensor)
+        return spec
+
+    def mujoco_qpos(self, joint_q: np.ndarray) -> np.ndarray:
+        return free_joint_to_mujoco(joint_q)
 
     def sample_initial_state(self, num: int, generator: torch.Generator) -> torch.Tensor:
         state = self.rest_state().expand(num, -1).clone()

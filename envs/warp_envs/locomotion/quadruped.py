@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import torch
 import warp as wp
@@ -10,6 +12,7 @@ from gymnasium import spaces
 from warp_envs.kernels.locomotion import ant_reward, floating_base_observe
 from warp_envs.locomotion.ant import quat_from_angle_axis, quat_mul
 from warp_envs.locomotion.base import LocomotionVectorEnv, joint_state_names, newton
+from warp_envs.rendering import free_joint_to_mujoco, import_mujoco
 from warp_envs.single_env import WarpSingleEnv
 
 #: the 12 actuated joints in the file's (and Newton's dof) order: hip abduction, hip flexion, knee flexion per leg
@@ -56,6 +59,7 @@ class QuadrupedVectorEnv(LocomotionVectorEnv):
         ``None``: on unless ``recompute=False``
     :param cuda_graph: deprecated alias of ``graph_capture``
     :param mass_matrix_interval: substeps between assemblies of the mass matrix (1: every substep, as DFlex)
+    :param render_mode: ``None``, ``"rgb_array"`` or ``"human"``: drawn by MuJoCo from the model file (``render`` extra)
     """
 
     state_names = joint_state_names(
@@ -65,6 +69,8 @@ class QuadrupedVectorEnv(LocomotionVectorEnv):
     )
     stores_previous_action = True
     actuated_dofs = tuple(range(6, 18))
+    render_camera = {"distance": 3.5, "elevation": -20.0, "lookat_height": 0.4}
+    render_track_body = "base"
     #: AHAC's stance (LF 0.03, 0.4, -0.8; RF -0.03, 0.4, -0.8; LH 0.03, -0.4, 0.8; RH -0.03, -0.4, 0.8 about
     #: ANYmal's +x / +y axes) in this file's joints, whose axes are flipped by the legs' mounting rotations
     rest_joint_angles = (0.03, 0.4, -0.8, -0.03, -0.4, 0.8, -0.03, 0.4, -0.8, 0.03, -0.4, 0.8)
@@ -93,6 +99,7 @@ class QuadrupedVectorEnv(LocomotionVectorEnv):
         graph_capture: bool | None = None,
         cuda_graph: bool | None = None,
         mass_matrix_interval: int = 1,
+        render_mode: str | None = None,
     ) -> None:
         self.action_strength = float(action_strength)
         super().__init__(
@@ -111,6 +118,7 @@ class QuadrupedVectorEnv(LocomotionVectorEnv):
             graph_capture=graph_capture,
             cuda_graph=cuda_graph,
             mass_matrix_interval=mass_matrix_interval,
+            render_mode=render_mode,
         )
         self._up_index = 11 + 2 * (self.coord_count - 7)
 
@@ -174,6 +182,21 @@ class QuadrupedVectorEnv(LocomotionVectorEnv):
             ],
             [reward, terminated],
         )
+
+    def mujoco_spec(self) -> Any:
+        import newton.examples
+
+        mujoco = import_mujoco()
+        spec = mujoco.MjSpec.from_file(newton.examples.get_asset("quadruped.urdf"))
+        # build_robot adds the floating base (add_urdf(floating=True)) and turns the cylinders into capsules: so here.
+        spec.body("base").add_freejoint()
+        for geom in spec.geoms:
+            if geom.type == mujoco.mjtGeom.mjGEOM_CYLINDER:
+                geom.type = mujoco.mjtGeom.mjGEOM_CAPSULE
+        return spec
+
+    def mujoco_qpos(self, joint_q: np.ndarray) -> np.ndarray:
+        return free_joint_to_mujoco(joint_q)
 
     def sample_initial_state(self, num: int, generator: torch.Generator) -> torch.Tensor:
         state = self.rest_state().expand(num, -1).clone()
