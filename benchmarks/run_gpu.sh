@@ -6,6 +6,9 @@
 #   GEMMS="tile dense"   also profile the dense GEMM path
 #   TRAIN_SECONDS=90     seconds of RPO training on Ant (4096 envs) at the end; 0 leaves it out
 #   SKIP_TESTS=1         leave the GPU tests out
+#   TRAINING_SPEED=1     also time RPO/SHAC iterations, eager and sync-free (benchmarks/training_speed.py)
+# A kernel cache built on a CPU machine (benchmarks/prebuild_cuda_kernels.py) and packed as
+# .gpu/b/warp-cache-sm90.tar.xz is unpacked first: the warm-up then loads Newton's modules instead of compiling them.
 set -uo pipefail
 out=${OUT:-benchmarks/results/gpu}
 tag=${GPU_TAG:-gpu}
@@ -14,10 +17,15 @@ mkdir -p "$out"
 export PYTHONPATH=$PWD:$PWD/envs:${PYTHONPATH:-} PYTHONUNBUFFERED=1
 log="$out/run_gpu.txt"
 nvidia-smi -L > "$log"
+if [ -f .gpu/b/warp-cache-sm90.tar.xz ]; then
+    mkdir -p "${WARP_CACHE_PATH:-$HOME/warp-cache}" && tar -C "${WARP_CACHE_PATH:-$HOME/warp-cache}" -xJf .gpu/b/warp-cache-sm90.tar.xz
+    echo "prebuilt kernel cache unpacked" >> "$log"
+fi
 # 1. Warm Warp's kernel cache (Newton's Featherstone, the GEMM paths, graphs): nothing here is timed.
 timeout 170 python benchmarks/profile_step.py --device cuda:0 --envs WarpAnt-v0 WarpHopper-v0 --num-envs 64 \
     --gemm ${GEMMS:-tile} --horizon 2 --repeats 1 --tag warmup > /tmp/warmup.txt 2>&1
-echo "warm-up rc=$?" >> "$log"
+echo "warm-up rc=$? ($(grep -c '(compiled)' /tmp/warmup.txt) modules compiled, $(grep -c '(cached)' /tmp/warmup.txt) loaded from the cache)" >> "$log"
+grep "(compiled)" /tmp/warmup.txt | head -n 20 >> "$log"
 # 2. Per-kernel times of one step (where the time goes) at 4096 envs.
 timeout 80 python benchmarks/profile_step.py --device cuda:0 --envs WarpAnt-v0 WarpHopper-v0 --num-envs 4096 \
     --gemm ${GEMMS:-tile} --horizon 8 --tag "$tag" > "$out/profile.txt" 2>&1
@@ -36,6 +44,16 @@ if [ "${TRAIN_SECONDS:-90}" -gt 0 ]; then
     grep -v '^Module\|^Warp \|^   ' /tmp/train.txt | tail -n 20 >> "$log"
     cp /tmp/gpu_runs/WarpAnt-v0/rpo_seed0/curve.json "$out/ant_rpo_curve.json" 2>/dev/null
     cp /tmp/gpu_runs/WarpAnt-v0/rpo_seed0/progress.csv "$out/ant_rpo_progress.csv" 2>/dev/null
+fi
+# 4b. Seconds per training iteration and where they go, eager and sync-free (issue 12), most important rows first.
+if [ "${TRAINING_SPEED:-0}" = 1 ]; then
+    timeout 100 python benchmarks/training_speed.py --device cuda:0 --envs WarpPendulum-v0 --num-envs 4096 1024 16384 \
+        --iterations 3 --time-budget 80 --tag gpu_pendulum --out-dir "$out" > "$out/training_speed.txt" 2>&1
+    echo "training speed (Pendulum) rc=$?" >> "$log"
+    timeout 150 python benchmarks/training_speed.py --device cuda:0 --envs WarpAnt-v0 --num-envs 4096 1024 16384 \
+        --iterations 2 --time-budget 110 --tag gpu_ant --out-dir "$out" >> "$out/training_speed.txt" 2>&1
+    echo "training speed (Ant) rc=$?" >> "$log"
+    grep "^|" "$out/training_speed.txt" >> "$log"
 fi
 # 5. The GPU tests.
 if [ "${SKIP_TESTS:-0}" != 1 ]; then

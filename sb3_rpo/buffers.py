@@ -87,13 +87,15 @@ class DifferentiableRolloutBuffer:
         Their entries are overwritten with harmless finite values (zero observations, actions and gradients, unit
         std) and weighted 0, so that a NaN in one env's window cannot reach a network through a masked mean.
         """
-        rows = (slice(None), excluded)
-        for tensor in (self.observations, self.actions, self.dR_du, self.old_mean, self.rewards, self.next_values,
-                       self.values, self.returns):  # fmt: skip
-            tensor[rows] = 0.0
-        self.old_std[rows] = 1.0
-        self.old_log_prob[rows] = -0.5 * self.action_dim * math.log(2 * math.pi)
-        self.valid[rows] = 0.0
+        # masked_fill_ rather than boolean indexing, which would read the mask on the host
+        per_step = excluded[None, :]
+        per_value = excluded[None, :, None]
+        for tensor in (self.observations, self.actions, self.dR_du, self.old_mean):
+            tensor.masked_fill_(per_value, 0.0)
+        for tensor in (self.rewards, self.next_values, self.values, self.returns, self.valid):
+            tensor.masked_fill_(per_step, 0.0)
+        self.old_std.masked_fill_(per_value, 1.0)
+        self.old_log_prob.masked_fill_(per_step, -0.5 * self.action_dim * math.log(2 * math.pi))
 
     def compute_td_lambda_returns(self) -> None:
         """TD(lambda) targets (rpo.md step 5), backwards over the window.
@@ -136,7 +138,9 @@ class DifferentiableRolloutBuffer:
         if batch_size is None or batch_size >= total:
             yield flat
             return
-        order = torch.randperm(total, generator=generator, device="cpu").to(flat[0].device)
+        # drawn where the samples are: a permutation drawn on the host would have to be copied over, and a copy from
+        # ordinary host memory makes the host wait for the device
+        order = torch.randperm(total, generator=generator, device=flat[0].device)
         for start in range(0, total, batch_size):
             index = order[start : start + batch_size]
             yield type(flat)(*(tensor[index] for tensor in flat))

@@ -40,14 +40,34 @@ class ObservationNormalizer(nn.Module):
         return torch.clamp((obs - mean) / std, -self.clip, self.clip)
 
     @torch.no_grad()
-    def update(self, obs: torch.Tensor) -> None:
-        """Fold a batch of raw observations ``(..., obs_dim)`` into the statistics."""
+    def update(self, obs: torch.Tensor, mask: torch.Tensor | None = None) -> None:
+        """Fold a batch of raw observations ``(..., obs_dim)`` into the statistics.
+
+        :param obs: raw observations
+        :param mask: which observations to fold in, broadcastable to ``obs.shape[:-1]`` (e.g. ``(num_envs,)`` for a
+            window ``(H, num_envs, obs_dim)``); None for all. Applied as weights, never as an index, so that the
+            update needs nothing from the host; an empty mask leaves the statistics as they are
+        """
         if not self.enabled:
             return
-        batch = obs.detach().reshape(-1, self.mean.shape[0]).to(torch.float64)
-        batch_count = batch.shape[0]
-        batch_mean = batch.mean(dim=0)
-        batch_var = batch.var(dim=0, unbiased=False)
+        obs_dim = self.mean.shape[0]
+        batch = obs.detach().to(torch.float64)
+        if mask is None:
+            flat = batch.reshape(-1, obs_dim)
+            self._fold(flat.shape[0], flat.mean(dim=0), flat.var(dim=0, unbiased=False))
+            return
+        weights = torch.broadcast_to(mask.to(torch.float64), batch.shape[:-1]).reshape(-1, 1)
+        flat = batch.reshape(-1, obs_dim)
+        batch_count = weights.sum()
+        safe_count = batch_count.clamp(min=1.0)
+        # zero weights must also silence non-finite rows (0 * inf is NaN)
+        flat = torch.where(weights > 0, flat, torch.zeros_like(flat))
+        batch_mean = (weights * flat).sum(dim=0) / safe_count
+        batch_var = (weights * (flat - batch_mean).square()).sum(dim=0) / safe_count
+        self._fold(batch_count, batch_mean, batch_var)
+
+    def _fold(self, batch_count: torch.Tensor | int, batch_mean: torch.Tensor, batch_var: torch.Tensor) -> None:
+        """Parallel Welford step: merge a batch's count, mean and (biased) variance into the running ones."""
         delta = batch_mean - self.mean
         total = self.count + batch_count
         new_mean = self.mean + delta * batch_count / total

@@ -116,6 +116,9 @@ class RPOPolicy(BasePolicy):
     :param observation_clip: normalised observations are clipped to ``[-observation_clip, observation_clip]``
     :param optimizer_class: optimizer of the actor and of the critics
     :param optimizer_kwargs: optimizer keyword arguments (default: ``betas=(0.7, 0.95)`` for Adam, as SHAC)
+    :param fused_optimizer: run Adam and AdamW fused (``fused=True``: one kernel per step, and a step whose gradients
+        are non-finite is skipped on the device, without the host reading them) unless ``optimizer_kwargs`` chooses
+        ``fused`` or ``foreach`` itself; other optimizers are left as they are
     """
 
     def __init__(
@@ -135,9 +138,14 @@ class RPOPolicy(BasePolicy):
         observation_clip: float = 10.0,
         optimizer_class: type[torch.optim.Optimizer] = torch.optim.Adam,
         optimizer_kwargs: dict[str, Any] | None = None,
+        fused_optimizer: bool = False,
     ) -> None:
+        adam = optimizer_class in (torch.optim.Adam, torch.optim.AdamW)
         if optimizer_kwargs is None:
-            optimizer_kwargs = {"betas": (0.7, 0.95)} if optimizer_class in (torch.optim.Adam, torch.optim.AdamW) else {}
+            optimizer_kwargs = {"betas": (0.7, 0.95)} if adam else {}
+        build_kwargs = dict(optimizer_kwargs)
+        if fused_optimizer and adam and not {"fused", "foreach"} & build_kwargs.keys():
+            build_kwargs["fused"] = True
         super().__init__(
             observation_space,
             action_space,
@@ -158,6 +166,7 @@ class RPOPolicy(BasePolicy):
             actor_sizes, critic_sizes = list(net_arch.get("pi", [])), list(net_arch.get("vf", []))
         else:
             actor_sizes, critic_sizes = list(net_arch), list(net_arch)
+        self.fused_optimizer = fused_optimizer
         self.net_arch = net_arch
         self.activation_fn = activation_fn
         self.layer_norm = layer_norm
@@ -183,8 +192,8 @@ class RPOPolicy(BasePolicy):
         self.register_buffer("action_high", torch.as_tensor(action_space.high, dtype=torch.float32))
 
         critic_lr_schedule = lr_schedule if critic_lr_schedule is None else critic_lr_schedule
-        self.actor_optimizer = optimizer_class(self.actor.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)
-        self.critic_optimizer = optimizer_class(self.critics.parameters(), lr=critic_lr_schedule(1), **self.optimizer_kwargs)
+        self.actor_optimizer = optimizer_class(self.actor.parameters(), lr=lr_schedule(1), **build_kwargs)
+        self.critic_optimizer = optimizer_class(self.critics.parameters(), lr=critic_lr_schedule(1), **build_kwargs)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
@@ -203,6 +212,7 @@ class RPOPolicy(BasePolicy):
             observation_clip=self.observation_clip,
             optimizer_class=self.optimizer_class,
             optimizer_kwargs=self.optimizer_kwargs,
+            fused_optimizer=self.fused_optimizer,
         )
         return data
 

@@ -25,7 +25,7 @@ from stable_baselines3.common.buffers import RolloutBuffer
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
-from stable_baselines3.common.utils import FloatSchedule, LinearSchedule, explained_variance, get_device, polyak_update
+from stable_baselines3.common.utils import FloatSchedule, LinearSchedule, get_device, polyak_update
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, VecNormalize
 
 from sb3_rpo.buffers import DifferentiableRolloutBuffer
@@ -35,6 +35,7 @@ from sb3_rpo.policies import (
     diagonal_gaussian_kl,
     diagonal_gaussian_log_prob,
 )
+from sb3_rpo.readout import DeviceReadout, HostArray
 from sb3_rpo.vec_env import SB3VecEnvAdapter, make_differentiable_vec_env
 from warp_envs.protocol import DifferentiableVectorEnv, missing_members
 
@@ -89,6 +90,22 @@ def masked_mean(values: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
     return (values * valid).sum(dim=-1) / valid.sum().clamp(min=1.0)
 
 
+def masked_explained_variance(predicted: torch.Tensor, target: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+    """SB3's ``explained_variance`` (``1 - Var[target - predicted] / Var[target]``, NaN when ``Var[target]`` is 0) over
+    the samples with ``valid == 1``, computed on the device."""
+    weights = valid.reshape(-1)
+    count = weights.sum().clamp(min=1.0)
+
+    def variance(values: torch.Tensor) -> torch.Tensor:
+        values = torch.where(weights > 0, values.reshape(-1), torch.zeros_like(weights))
+        mean = (weights * values).sum() / count
+        return (weights * (values - mean).square()).sum() / count
+
+    target_variance = variance(target)
+    explained = 1.0 - variance(target - predicted) / target_variance
+    return torch.where(target_variance > 0, explained, torch.full_like(explained, float("nan")))
+
+
 class NonFiniteTrainingError(RuntimeError):
     """Raised when updates were skipped for non-finite values in too many iterations in a row."""
 
@@ -131,6 +148,13 @@ class RPO(OnPolicyAlgorithm):
         logs the ratio each window reached
     :param max_consecutive_nonfinite: raise :class:`NonFiniteTrainingError` after this many iterations in a row
         that had to skip an update for non-finite values
+    :param sync_free: keep the rollout and the update free of host synchronisation, so that a GPU never waits for
+        Python inside an iteration: the checks for non-finite values, the skipped updates and every diagnostic stay on
+        the device and are read once per iteration, at the end of the window (:mod:`sb3_rpo.readout`); Adam and AdamW
+        run fused and skip a non-finite step on the device; callbacks see ``locals["dones"]`` as a
+        :class:`~sb3_rpo.readout.HostArray`. A skipped update is then warned about, and counted towards
+        ``max_consecutive_nonfinite``, at the next window's end. ``False`` reads every check on the host where it is
+        made, as SB3 does (the reference path; same results to float32 rounding)
     :param env_kwargs: keyword arguments of the env's constructor when ``env`` is an id
     :param stats_window_size: window size of the rollout logging (episodes)
     :param tensorboard_log: the log location for tensorboard (if None, no logging)
@@ -142,6 +166,10 @@ class RPO(OnPolicyAlgorithm):
     """
 
     policy_aliases: ClassVar[dict[str, type[RPOPolicy]]] = {"MlpPolicy": RPOPolicy}
+    _NON_FINITE_ACTIONS = (
+        "the policy produced non-finite actions from finite observations: its weights or its observation statistics "
+        "are non-finite"
+    )
     policy: RPOPolicy
     rollout_buffer: DifferentiableRolloutBuffer  # type: ignore[assignment]
 
@@ -169,6 +197,7 @@ class RPO(OnPolicyAlgorithm):
         bootstrap_value_limit: float = 1e6,
         dR_du_outlier_ratio: float | None = 1e4,
         max_consecutive_nonfinite: int = 5,
+        sync_free: bool = True,
         env_kwargs: dict[str, Any] | None = None,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
@@ -224,10 +253,12 @@ class RPO(OnPolicyAlgorithm):
             raise ValueError(f"dR_du_outlier_ratio must be above 1 or None, got {dR_du_outlier_ratio}")
         self.dR_du_outlier_ratio = dR_du_outlier_ratio
         self.max_consecutive_nonfinite = max_consecutive_nonfinite
+        self.sync_free = sync_free
         self._last_obs_tensor: torch.Tensor | None = None
         self._consecutive_nonfinite = 0
         self._rollout_stats: dict[str, float] = {}
-        self._rollout_finite = True
+        self._window_usable: torch.Tensor | None = None
+        self._device_values = DeviceReadout()
         if _init_setup_model:
             self._setup_model()
 
@@ -353,7 +384,11 @@ class RPO(OnPolicyAlgorithm):
         self.clip_range_low_schedule = None if self.clip_range_low is None else FloatSchedule(self.clip_range_low)
         self.clip_range_high_schedule = None if self.clip_range_high is None else FloatSchedule(self.clip_range_high)
         self.set_random_seed(self.seed)
-        policy_kwargs = {"normalize_observations": self.normalize_observations, **self.policy_kwargs}
+        policy_kwargs = {
+            "normalize_observations": self.normalize_observations,
+            "fused_optimizer": self.sync_free,
+            **self.policy_kwargs,
+        }
         self.policy = self.policy_class(  # type: ignore[assignment]
             self.observation_space,
             self.action_space,
@@ -372,7 +407,15 @@ class RPO(OnPolicyAlgorithm):
         return ["policy", "policy.actor_optimizer", "policy.critic_optimizer"], []
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "_last_obs_tensor", "_last_obs", "_rollout_stats"]
+        return [
+            *super()._excluded_save_params(),
+            "_last_obs_tensor",
+            "_last_obs",
+            "_last_episode_starts",
+            "_rollout_stats",
+            "_window_usable",
+            "_device_values",
+        ]
 
     def _setup_learn(
         self,
@@ -420,6 +463,24 @@ class RPO(OnPolicyAlgorithm):
         assert self._last_obs_tensor is not None, "no previous observation: call learn()"
         assert isinstance(rollout_buffer, DifferentiableRolloutBuffer)
         torch_env = self.torch_env
+        # With sync_free the env does not read each step's actions back to check them (a wait per step): the window's
+        # actions are checked together in the iteration's readout, before anything is trained on them.
+        unchecked = self.sync_free and bool(getattr(torch_env, "check_finite", False))
+        if unchecked:
+            torch_env.check_finite = False  # type: ignore[attr-defined]
+        try:
+            return self._run_window(torch_env, callback, rollout_buffer, n_rollout_steps)
+        finally:
+            if unchecked:
+                torch_env.check_finite = True  # type: ignore[attr-defined]
+
+    def _run_window(
+        self,
+        torch_env: DifferentiableVectorEnv,
+        callback: BaseCallback,
+        rollout_buffer: DifferentiableRolloutBuffer,
+        n_rollout_steps: int,
+    ) -> bool:
         policy = self.policy
         policy.set_training_mode(False)
         rollout_buffer.reset()
@@ -463,11 +524,13 @@ class RPO(OnPolicyAlgorithm):
                 if "episode" in info:
                     episodes.append((info["episode"]["r"], info["episode"]["l"], info["_episode"]))
 
-                dones = done.cpu().numpy()
+                # SB3 hands callbacks numpy dones; read from the device only if a callback looks at them.
+                dones = HostArray(done) if self.sync_free else done.cpu().numpy()
                 callback.update_locals(locals())
                 if not callback.on_step():
                     # Stopped inside the window: the next learn() goes on from where the env is now, with the
                     # episodes that ended so far counted; no update from a partial window.
+                    self._add_window_checks(rollout_buffer.actions[: step + 1], raw_obs)
                     self._end_window(torch_env, next_obs, dones, episodes, callback, locals())
                     return False
                 obs = next_obs
@@ -485,41 +548,60 @@ class RPO(OnPolicyAlgorithm):
         with torch.no_grad():
             rollout_buffer.values.copy_(policy.values(rollout_buffer.observations).mean(dim=0))
         rollout_buffer.compute_td_lambda_returns()
+        self._exclude_unusable_envs(rollout_buffer, returns.detach(), torch.stack(raw_obs), unusable)
+        self._end_window(torch_env, obs, dones, episodes, callback, locals())
+        callback.on_rollout_end()
+        return True
 
-        # An env whose window produced a non-finite value anywhere (a blown-up simulation, an exploding
-        # gradient) is excluded from this window's updates; the others still learn. All excluded: skip.
-        raw = torch.stack(raw_obs)
+    def _exclude_unusable_envs(
+        self, rollout_buffer: DifferentiableRolloutBuffer, returns: torch.Tensor, raw: torch.Tensor, unusable: torch.Tensor
+    ) -> None:
+        """Leave out of this window's updates every env whose window is unusable; fold the others' observations in.
+
+        An env whose window produced a non-finite value anywhere (a blown-up simulation, an exploding gradient), an
+        observation beyond :data:`OBSERVATION_LIMIT` or an outlying ``|dR/du|`` is excluded; the others still learn.
+        All on the device, as masks: which envs were excluded is read with the iteration's readout.
+
+        :param returns: ``(N,)`` window returns
+        :param raw: ``(H, N, ...)`` raw observations of the window
+        :param unusable: ``(H, N)`` bootstrap values that were zeroed
+        """
+        self._add_window_checks(rollout_buffer.actions, raw)  # before the exclusion overwrites the excluded actions
         raw_flat = raw.reshape(raw.shape[0], raw.shape[1], -1)
         finite_envs = (
             torch.isfinite(rollout_buffer.dR_du).all(dim=2).all(dim=0)
-            & torch.isfinite(returns.detach())
+            & torch.isfinite(returns)
             & torch.isfinite(rollout_buffer.returns).all(dim=0)
             & (raw_flat.abs() <= OBSERVATION_LIMIT).all(dim=2).all(dim=0)
         )
         outlier_envs, max_over_median = self._dR_du_outliers(rollout_buffer.dR_du, finite_envs)
         usable = finite_envs & ~outlier_envs
-        excluded = int((~usable).sum())
-        if excluded:
-            rollout_buffer.exclude_envs(~usable)
-        self._rollout_finite = excluded < torch_env.num_envs
-        valid, nan = rollout_buffer.valid.bool(), float("nan")
-        self._rollout_stats = {
-            "bootstrap_zeroed": float(unusable.sum()),
-            "grad_norm_dR_du": float(rollout_buffer.dR_du.norm(dim=-1)[valid].mean()) if self._rollout_finite else nan,
-            "dR_du_max_over_median": max_over_median,
-            "window_return": float(returns.detach()[usable].mean()) if self._rollout_finite else nan,
-            "excluded_envs": float(excluded),
-            "excluded_envs_dR_du_outlier": float(outlier_envs.sum()),
-        }
-        if self._rollout_finite:
-            # Frozen during the rollout, updated after it (rpo.md step 1), from the usable windows only: one blown-up
-            # env's observations would otherwise inflate the running variance for the rest of training.
-            policy.obs_normalizer.update(raw[:, usable])
-        self._end_window(torch_env, obs, dones, episodes, callback, locals())
-        callback.on_rollout_end()
-        return True
+        rollout_buffer.exclude_envs(~usable)
+        self._window_usable = usable.any()
+        valid = rollout_buffer.valid
+        n_valid = valid.sum()
+        nan = torch.full_like(n_valid, float("nan"))
+        values = self._device_values
+        values.add("train/bootstrap_zeroed", unusable.sum())
+        grad_norm = (rollout_buffer.dR_du.norm(dim=-1) * valid).sum() / n_valid.clamp(min=1.0)
+        values.add("train/grad_norm_dR_du", torch.where(n_valid > 0, grad_norm, nan))
+        values.add("train/dR_du_max_over_median", max_over_median)
+        window_return = torch.where(usable, returns, torch.zeros_like(returns)).sum() / usable.sum().clamp(min=1)
+        values.add("train/window_return", torch.where(self._window_usable, window_return, nan))
+        values.add("train/excluded_envs", (~usable).sum())
+        values.add("train/excluded_envs_dR_du_outlier", outlier_envs.sum())
+        # Frozen during the rollout, updated after it (rpo.md step 1), from the usable windows only: one blown-up env's
+        # observations would otherwise inflate the running variance for the rest of training.
+        self.policy.obs_normalizer.update(raw, mask=usable)
 
-    def _dR_du_outliers(self, dR_du: torch.Tensor, finite_envs: torch.Tensor) -> tuple[torch.Tensor, float]:
+    def _add_window_checks(self, actions: torch.Tensor, raw_obs: torch.Tensor | list[torch.Tensor]) -> None:
+        """Whether the window's actions and the observations they came from were finite, for the readout to check
+        (the env does not check actions itself when ``sync_free`` holds)."""
+        observations = torch.stack(raw_obs) if isinstance(raw_obs, list) else raw_obs
+        self._device_values.add("check/actions_finite", torch.isfinite(actions).all())
+        self._device_values.add("check/observations_finite", torch.isfinite(observations).all())
+
+    def _dR_du_outliers(self, dR_du: torch.Tensor, finite_envs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """The envs whose window has a per-step ``|dR/du|`` above ``dR_du_outlier_ratio`` times the window's median.
 
         Through contact a gradient can be huge but finite (a stiff contact onset, a near-singular step): one such env
@@ -528,43 +610,85 @@ class RPO(OnPolicyAlgorithm):
 
         :param dR_du: ``(H, N, act_dim)`` the window's dR/du
         :param finite_envs: ``(N,)`` the envs whose values are all finite (only they set the median)
-        :return: the outlier envs ``(N,)`` and the largest per-step norm over the median (NaN when not defined)
+        :return: the outlier envs ``(N,)`` and the largest per-step norm over the median (a 0-d tensor, NaN when not
+            defined)
         """
         norms = dR_du.double().norm(dim=-1)
-        finite_norms = norms[:, finite_envs]
-        if finite_norms.numel() == 0:
-            return torch.zeros_like(finite_envs), float("nan")
-        median = finite_norms.median()
+        finite_norms = torch.where(finite_envs, norms, torch.full_like(norms, float("nan")))
+        median = finite_norms.nanmedian()
         largest = finite_norms.amax(dim=0)
-        max_over_median = float(largest.max() / median) if median > 0 else float("nan")
-        if self.dR_du_outlier_ratio is None or not median > 0:
+        defined = median > 0
+        top = torch.where(finite_envs, largest, torch.full_like(largest, -float("inf"))).max()
+        max_over_median = torch.where(defined, top / median, torch.full_like(median, float("nan")))
+        if self.dR_du_outlier_ratio is None:
             return torch.zeros_like(finite_envs), max_over_median
-        outliers = torch.zeros_like(finite_envs)
-        outliers[finite_envs] = largest > self.dR_du_outlier_ratio * median
-        return outliers, max_over_median
+        return finite_envs & defined & (largest > self.dR_du_outlier_ratio * median), max_over_median
 
     def _end_window(
         self,
         torch_env: DifferentiableVectorEnv,
         obs: torch.Tensor,
-        dones: np.ndarray,
+        dones: np.ndarray | HostArray,
         episodes: list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]],
         callback: BaseCallback,
         rollout_locals: dict[str, Any],
     ) -> None:
-        """Close a window (whole or stopped by a callback): episodes to the logger, the next start, no graph kept.
+        """Close a window (whole or stopped by a callback): the iteration's readout, the next start, no graph kept.
 
         Once dR/du is taken, the window's graph (every step's tape and buffers) must not outlive it through the carried
         state or the callback's locals.
         """
         torch_env.start_gradient_window()
-        self._record_episodes(episodes)
+        if episodes:
+            self._device_values.add("episodes/returns", torch.stack([r for r, _, _ in episodes]))
+            self._device_values.add("episodes/lengths", torch.stack([length for _, length, _ in episodes]))
+            self._device_values.add("episodes/ended", torch.stack([ended for _, _, ended in episodes]))
         self._last_obs_tensor = obs.detach()
-        self._last_obs = self._last_obs_tensor.cpu().numpy()  # type: ignore[assignment]
-        self._last_episode_starts = dones
+        self._last_obs = HostArray(self._last_obs_tensor)  # type: ignore[assignment]
+        self._last_episode_starts = dones  # type: ignore[assignment]
         # update_locals() only adds and replaces keys: every tensor a callback can still see is replaced by a detached
         # one, so that no step's tape stays reachable from callback.locals after the rollout.
         callback.update_locals(_detached(rollout_locals))
+        self._read_device_values()
+
+    def _read_device_values(self) -> None:
+        """The iteration's one read from the device: episodes, the window's checks and statistics, the last update's.
+
+        Logs what was read, warns about excluded envs and skipped updates, and raises on non-finite actions or on too
+        many skipped updates in a row (:class:`NonFiniteTrainingError`).
+        """
+        values = self._device_values.read()
+        if "episodes/ended" in values:
+            assert self.ep_info_buffer is not None
+            returns, lengths = values["episodes/returns"], values["episodes/lengths"]
+            for step, env_index in zip(*np.nonzero(values["episodes/ended"]), strict=True):
+                self.ep_info_buffer.append({"r": float(returns[step, env_index]), "l": int(lengths[step, env_index])})
+                self._episode_num += 1
+        if "check/actions_finite" in values and not values["check/actions_finite"]:
+            if not values["check/observations_finite"]:
+                raise NonFiniteTrainingError(
+                    "the env returned non-finite observations in this window, so the policy's actions were non-finite "
+                    "too: the simulation diverged"
+                )
+            raise NonFiniteTrainingError(self._NON_FINITE_ACTIONS)
+        for key, value in values.items():
+            if key.startswith("train/"):
+                self.logger.record(key, float(value))
+                self._rollout_stats[key.removeprefix("train/")] = float(value)
+        excluded = int(values.get("train/excluded_envs", 0))
+        if 0 < excluded < self.n_envs:
+            warnings.warn(
+                f"{type(self).__name__}: {excluded} of {self.n_envs} envs had non-finite values or an outlying |dR/du| in "
+                "this window and were left out of its updates (train/excluded_envs, train/excluded_envs_dR_du_outlier)",
+                RuntimeWarning,
+                stacklevel=3,
+            )
+        skipped = Counter(
+            {key.removeprefix("skipped/"): int(value) for key, value in values.items() if key.startswith("skipped/")}
+        )
+        if "check/updated" in values:
+            self.logger.record("train/skipped_nonfinite", sum(skipped.values()))
+            self._check_nonfinite(+skipped)
 
     def _step_env(
         self, torch_env: DifferentiableVectorEnv, action: torch.Tensor, obs: torch.Tensor, step: int
@@ -578,18 +702,9 @@ class RPO(OnPolicyAlgorithm):
                     f"the env returned non-finite observations (envs {bad}) before step {step} of the window, "
                     "so the policy's actions are non-finite too: the simulation diverged"
                 ) from error
+            if not bool(torch.isfinite(action).all()):
+                raise NonFiniteTrainingError(self._NON_FINITE_ACTIONS) from error
             raise
-
-    def _record_episodes(self, episodes: list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]]) -> None:
-        assert self.ep_info_buffer is not None
-        if not episodes:
-            return
-        returns = torch.stack([r for r, _, _ in episodes]).cpu().numpy()
-        lengths = torch.stack([length for _, length, _ in episodes]).cpu().numpy()
-        masks = torch.stack([m for _, _, m in episodes]).cpu().numpy()
-        for step, env_index in zip(*np.nonzero(masks), strict=True):
-            self.ep_info_buffer.append({"r": float(returns[step, env_index]), "l": int(lengths[step, env_index])})
-            self._episode_num += 1
 
     # ----------------------------------------------------------------------------------------------
     # Update: steps 4-5
@@ -631,79 +746,107 @@ class RPO(OnPolicyAlgorithm):
         return loss, {"ratio": ratio.detach(), "inside": inside, "kl": kl.detach(), "entropy": entropy.detach()}
 
     def train(self) -> None:
-        """Policy epochs on the cached samples, then critic regression and the target update (rpo.md steps 4-5)."""
+        """Policy epochs on the cached samples, then critic regression and the target update (rpo.md steps 4-5).
+
+        Nothing here waits for the device when ``sync_free`` holds: skipped updates are counted and diagnostics kept
+        as tensors, read with the next window's readout (or at the end of :meth:`learn`).
+        """
         policy = self.policy
         policy.set_training_mode(True)
         self._update_learning_rates()
         buffer = self.rollout_buffer
-        skipped: Counter[str] = Counter()
-        actor_losses, rho_max, inside_fraction = [], 0.0, []
-        actor_params = list(policy.actor.parameters())
-
-        if not self._rollout_finite:
-            skipped["every env's window (dR/du, returns or observations)"] += 1
-        else:
-            ratio_bounds = self._clip_bounds()
-            for _ in range(self.n_epochs):
-                for samples in buffer.policy_batches(self.batch_size):
-                    loss, diagnostics = self.actor_loss(samples, ratio_bounds)
-                    # Over the valid samples only: the placeholders of excluded envs carry no ratio.
-                    valid = samples.valid > 0
-                    if bool(valid.any()):
-                        rho_max = max(rho_max, float(diagnostics["ratio"][valid].max()))
-                        inside_fraction.append(float(diagnostics["inside"].sum() / valid.sum()))
-                    if self._optimizer_step(policy.actor_optimizer, loss, actor_params, "actor", skipped):
-                        actor_losses.append(float(loss.detach()))
-            self._n_updates += self.n_epochs
-
-        critic_losses = []
-        critic_params = list(policy.critics.parameters())
-        if not self._rollout_finite:
-            skipped["critic targets"] += 1
-        else:
-            for _ in range(self.critic_iterations):
-                for samples in buffer.critic_batches(self.n_critic_minibatches):
-                    values = policy.values(samples.observations)
-                    critic_loss = masked_mean((values - samples.returns).square(), samples.valid).sum()
-                    if self._optimizer_step(policy.critic_optimizer, critic_loss, critic_params, "critic", skipped):
-                        critic_losses.append(float(critic_loss.detach()))
-            polyak_update(policy.critics.parameters(), policy.target_critics.parameters(), self.tau)
-
+        skipped: dict[str, torch.Tensor | int] = {}
+        stats = self._train_actor(skipped)
+        stats.update(self._train_critic(skipped))
         with torch.no_grad():
             samples = next(buffer.policy_batches(None))
             mean, std = policy.distribution(samples.observations)
-            kl_after = float(masked_mean(diagonal_gaussian_kl(samples.old_mean, samples.old_std, mean, std), samples.valid))
-            entropy = float(masked_mean(diagonal_gaussian_entropy(std), samples.valid))
-        self._check_nonfinite(skipped)
-
-        valid = buffer.valid.bool()
-        log = self.logger.record
-        log("train/actor_loss", float(np.mean(actor_losses)) if actor_losses else float("nan"))
-        log("train/critic_loss", float(np.mean(critic_losses)) if critic_losses else float("nan"))
-        log("train/kl", kl_after)
-        log("train/entropy", entropy)
-        log("train/rho_max", rho_max)
-        log("train/effective_sample_fraction", float(np.mean(inside_fraction)) if inside_fraction else float("nan"))
-        log("train/std", float(std.mean()))
-        log("train/skipped_nonfinite", sum(skipped.values()))
-        log(
-            "train/explained_variance",
-            float(explained_variance(buffer.values[valid].cpu().numpy(), buffer.returns[valid].cpu().numpy())),
-        )
-        log("train/n_updates", self._n_updates, exclude="tensorboard")
-        for key in (
-            "grad_norm_dR_du",
-            "dR_du_max_over_median",
-            "bootstrap_zeroed",
-            "window_return",
-            "excluded_envs",
-            "excluded_envs_dR_du_outlier",
-        ):
-            log(f"train/{key}", self._rollout_stats.get(key, float("nan")))
+            stats["kl"] = masked_mean(diagonal_gaussian_kl(samples.old_mean, samples.old_std, mean, std), samples.valid)
+            stats["entropy"] = masked_mean(diagonal_gaussian_entropy(std), samples.valid)
+            stats["std"] = std.mean()
+            stats["explained_variance"] = masked_explained_variance(buffer.values, buffer.returns, buffer.valid)
+        values = self._device_values
+        for key, value in stats.items():
+            values.add(f"train/{key}", torch.as_tensor(value, device=self.device))
+        for reason, count in skipped.items():
+            values.add(f"skipped/{reason}", torch.as_tensor(count, device=self.device))
+        values.add("check/updated", torch.ones((), device=self.device))
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         if self.clip_range_low_schedule is not None:
-            log("train/clip_range_low", self.clip_range_low_schedule(self._current_progress_remaining))
+            self.logger.record("train/clip_range_low", self.clip_range_low_schedule(self._current_progress_remaining))
         if self.clip_range_high_schedule is not None:
-            log("train/clip_range_high", self.clip_range_high_schedule(self._current_progress_remaining))
+            self.logger.record("train/clip_range_high", self.clip_range_high_schedule(self._current_progress_remaining))
+        if not self.sync_free:
+            self._read_device_values()
+
+    def _train_actor(self, skipped: dict[str, torch.Tensor | int]) -> dict[str, torch.Tensor]:
+        """The ``n_epochs`` policy epochs; returns the mean loss, ``rho_max`` and the share of samples inside the clip."""
+        policy = self.policy
+        optimizer = policy.actor_optimizer
+        zero = torch.zeros((), device=self.device)
+        nan = torch.full((), float("nan"), device=self.device)
+        if not self._skips_on_device(optimizer) and not bool(self._window_usable):
+            skipped["every env's window (dR/du, returns or observations)"] = 1
+            return {"actor_loss": nan, "rho_max": zero, "effective_sample_fraction": nan}
+        if self._skips_on_device(optimizer):
+            skipped["every env's window (dR/du, returns or observations)"] = ~self._window_usable
+        actor_params = list(policy.actor.parameters())
+        ratio_bounds = self._clip_bounds()
+        loss_sum, n_applied, rho_max, inside_sum, n_inside = zero, zero, zero, zero, zero
+        for _ in range(self.n_epochs):
+            for samples in self.rollout_buffer.policy_batches(self.batch_size):
+                loss, diagnostics = self.actor_loss(samples, ratio_bounds)
+                # Over the valid samples only: the placeholders of excluded envs carry no ratio.
+                valid = samples.valid > 0
+                n_valid = valid.sum()
+                rho_max = torch.maximum(rho_max, torch.where(valid, diagnostics["ratio"], zero).max())
+                inside_sum = inside_sum + torch.where(n_valid > 0, diagnostics["inside"].sum() / n_valid.clamp(min=1), zero)
+                n_inside = n_inside + (n_valid > 0)
+                applied = self._optimizer_step(optimizer, loss, actor_params, "actor", skipped)
+                loss_sum = loss_sum + torch.where(applied, loss.detach(), zero)
+                n_applied = n_applied + applied
+        self._n_updates += self.n_epochs
+        return {
+            "actor_loss": torch.where(n_applied > 0, loss_sum / n_applied.clamp(min=1), nan),
+            "rho_max": rho_max,
+            "effective_sample_fraction": torch.where(n_inside > 0, inside_sum / n_inside.clamp(min=1), nan),
+        }
+
+    def _train_critic(self, skipped: dict[str, torch.Tensor | int]) -> dict[str, torch.Tensor]:
+        """TD(lambda) regression of the critics, then the Polyak update of the targets; returns the mean loss."""
+        policy = self.policy
+        optimizer = policy.critic_optimizer
+        zero = torch.zeros((), device=self.device)
+        nan = torch.full((), float("nan"), device=self.device)
+        on_device = self._skips_on_device(optimizer)
+        if not on_device and not bool(self._window_usable):
+            skipped["critic targets"] = 1
+            return {"critic_loss": nan}
+        if on_device:
+            skipped["critic targets"] = ~self._window_usable
+        critic_params = list(policy.critics.parameters())
+        loss_sum, n_applied = zero, zero
+        for _ in range(self.critic_iterations):
+            for samples in self.rollout_buffer.critic_batches(self.n_critic_minibatches):
+                values = policy.values(samples.observations)
+                critic_loss = masked_mean((values - samples.returns).square(), samples.valid).sum()
+                applied = self._optimizer_step(optimizer, critic_loss, critic_params, "critic", skipped)
+                loss_sum = loss_sum + torch.where(applied, critic_loss.detach(), zero)
+                n_applied = n_applied + applied
+        sources, targets = list(policy.critics.parameters()), list(policy.target_critics.parameters())
+        if on_device:
+            # target <- (1 - tau) target + tau critic, only when the window was usable; decided on the device
+            weight = self.tau * self._window_usable.to(targets[0].dtype)
+            with torch.no_grad():
+                for target, source in zip(targets, sources, strict=True):
+                    target.lerp_(source, weight)
+        else:
+            polyak_update(sources, targets, self.tau)
+        return {"critic_loss": torch.where(n_applied > 0, loss_sum / n_applied.clamp(min=1), nan)}
+
+    def _skips_on_device(self, optimizer: torch.optim.Optimizer) -> bool:
+        """Whether ``optimizer`` steps can be skipped on the device (``sync_free`` and a fused Adam/AdamW)."""
+        return self.sync_free and bool(getattr(optimizer, "_step_supports_amp_scaling", False))
 
     def _optimizer_step(
         self,
@@ -711,38 +854,52 @@ class RPO(OnPolicyAlgorithm):
         loss: torch.Tensor,
         params: list[torch.nn.Parameter],
         name: str,
-        skipped: Counter,
-    ) -> bool:
-        """Backward, clip and step, unless the loss or the gradient is non-finite: then skip and count."""
+        skipped: dict[str, torch.Tensor | int],
+    ) -> torch.Tensor:
+        """Backward, clip and step, unless the loss or the gradient is non-finite (or no env's window is usable):
+        then skip and count.
+
+        On the device when the optimizer can skip a step there (its ``found_inf``, as ``torch.amp.GradScaler`` uses
+        it): nothing is read on the host. Otherwise the checks are read on the host first.
+
+        :return: whether the step was applied (a bool tensor)
+        """
         optimizer.zero_grad(set_to_none=True)
+        if self._skips_on_device(optimizer):
+            loss_finite = torch.isfinite(loss.detach())
+            loss.backward()
+            gradient_finite = torch.isfinite(torch.nn.utils.clip_grad_norm_(params, self.max_grad_norm))
+            applied = loss_finite & gradient_finite & self._window_usable
+            optimizer.found_inf = (~applied).to(torch.float32)  # type: ignore[attr-defined]
+            optimizer.step()
+            skipped[f"{name} loss"] = skipped.get(f"{name} loss", 0) + (~loss_finite & self._window_usable)
+            skipped[f"{name} gradient"] = skipped.get(f"{name} gradient", 0) + (
+                loss_finite & ~gradient_finite & self._window_usable
+            )
+            return applied
+        applied = False
         if not bool(torch.isfinite(loss)):
-            skipped[f"{name} loss"] += 1
-            return False
-        loss.backward()
-        grad_norm = torch.nn.utils.clip_grad_norm_(params, self.max_grad_norm)
-        if not bool(torch.isfinite(grad_norm)):
-            optimizer.zero_grad(set_to_none=True)
-            skipped[f"{name} gradient"] += 1
-            return False
-        optimizer.step()
-        return True
+            skipped[f"{name} loss"] = skipped.get(f"{name} loss", 0) + 1
+        else:
+            loss.backward()
+            grad_norm = torch.nn.utils.clip_grad_norm_(params, self.max_grad_norm)
+            if not bool(torch.isfinite(grad_norm)):
+                optimizer.zero_grad(set_to_none=True)
+                skipped[f"{name} gradient"] = skipped.get(f"{name} gradient", 0) + 1
+            else:
+                optimizer.step()
+                applied = True
+        return torch.tensor(applied, device=self.device)
 
     def _check_nonfinite(self, skipped: Counter) -> None:
-        excluded = int(self._rollout_stats.get("excluded_envs", 0))
-        if excluded and self._rollout_finite:
-            warnings.warn(
-                f"{type(self).__name__}: {excluded} of {self.n_envs} envs had non-finite values or an outlying |dR/du| in "
-                "this window and were left out of its updates (train/excluded_envs, train/excluded_envs_dR_du_outlier)",
-                RuntimeWarning,
-                stacklevel=2,
-            )
+        """Warn about the updates the last ``train()`` skipped, and raise after too many iterations in a row."""
         if not skipped:
             self._consecutive_nonfinite = 0
             return
         self._consecutive_nonfinite += 1
         reasons = ", ".join(f"{reason} x{count}" for reason, count in skipped.items())
         warnings.warn(
-            f"{type(self).__name__}: skipped updates with non-finite values ({reasons})", RuntimeWarning, stacklevel=2
+            f"{type(self).__name__}: skipped updates with non-finite values ({reasons})", RuntimeWarning, stacklevel=4
         )
         if self._consecutive_nonfinite >= self.max_consecutive_nonfinite:
             raise NonFiniteTrainingError(
@@ -761,7 +918,7 @@ class RPO(OnPolicyAlgorithm):
         reset_num_timesteps: bool = True,
         progress_bar: bool = False,
     ) -> SelfRPO:
-        return super().learn(
+        super().learn(
             total_timesteps=total_timesteps,
             callback=callback,
             log_interval=log_interval,
@@ -769,6 +926,9 @@ class RPO(OnPolicyAlgorithm):
             reset_num_timesteps=reset_num_timesteps,
             progress_bar=progress_bar,
         )
+        # The last update's statistics and skipped steps, which no later window's readout will read.
+        self._read_device_values()
+        return self
 
 
 def _wrapper_chain(env: VecEnv) -> list[VecEnv]:

@@ -43,3 +43,51 @@ def test_rpo_trains_on_cuda_without_host_round_trips_in_the_env():
     model.learn(256 * 16 * 3)
     assert model.num_timesteps == 256 * 16 * 3
     assert all(torch.isfinite(p).all() for p in model.policy.parameters())
+
+
+@pytest.mark.parametrize("env_id", ["WarpPendulum-v0", "WarpHopper-v0"])
+@pytest.mark.parametrize("algo", ["RPO", "SHAC"])
+def test_an_iteration_waits_for_the_gpu_only_in_its_readout(algo, env_id, monkeypatch):
+    """From the start of a window to the end of train(), nothing reads the GPU but the iteration's one readout.
+
+    torch raises at any synchronising operation in "error" sync-debug mode; the readout switches it off while it
+    copies. Two iterations, so that the first readout (which also reads the previous update's values) is included.
+    """
+    from sb3_rpo import SHAC
+    from sb3_rpo.readout import DeviceReadout
+
+    model = {"RPO": RPO, "SHAC": SHAC}[algo]("MlpPolicy", env_id, n_envs=64, n_steps=8, device="cuda:0", seed=0,
+                                             policy_kwargs={"net_arch": [64, 64]})  # fmt: skip
+    model.learn(2 * 8 * 64)  # warm-up: compilation, graph capture, optimizer state
+    reads = []
+    original_read = DeviceReadout.read
+
+    def read_allowed(self):
+        reads.append(len(self))
+        torch.cuda.set_sync_debug_mode(0)
+        try:
+            return original_read(self)
+        finally:
+            torch.cuda.set_sync_debug_mode("error")
+
+    monkeypatch.setattr(DeviceReadout, "read", read_allowed)
+    torch.cuda.synchronize()
+    torch.cuda.set_sync_debug_mode("error")
+    try:
+        model.learn(2 * 8 * 64, reset_num_timesteps=False)
+    finally:
+        torch.cuda.set_sync_debug_mode(0)
+    assert len(reads) == 3  # one per window, and the last update's at the end of learn()
+    assert model.num_timesteps == 4 * 8 * 64
+    assert all(torch.isfinite(p).all() for p in model.policy.parameters())
+
+
+def test_sync_free_and_eager_iterations_agree_on_cuda():
+    """The sync-free iteration (fused Adam, checks on the device) against the eager one on the same seed."""
+    weights = {}
+    for sync_free in (True, False):
+        model = RPO("MlpPolicy", "WarpPendulum-v0", n_envs=64, n_steps=8, batch_size=128, device="cuda:0", seed=1,
+                    sync_free=sync_free, policy_kwargs={"net_arch": [64, 64]})  # fmt: skip
+        model.learn(3 * 8 * 64)
+        weights[sync_free] = torch.cat([p.detach().flatten() for p in model.policy.parameters()])
+    torch.testing.assert_close(weights[True], weights[False], rtol=1e-4, atol=1e-5)

@@ -1,0 +1,146 @@
+"""The sync-free iteration (checks and diagnostics on the device, one readout per iteration) against the eager one."""
+
+import csv
+
+import numpy as np
+import pytest
+import torch
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.logger import configure
+from toy_env import PointMassEnv
+
+from sb3_rpo import RPO, SHAC, NonFiniteTrainingError
+from sb3_rpo.normalization import ObservationNormalizer
+from sb3_rpo.readout import DeviceReadout, HostArray
+
+SMALL = {"net_arch": [16, 16]}
+
+
+def _parameters(model) -> torch.Tensor:
+    return torch.cat([p.detach().flatten().clone() for p in model.policy.parameters()])
+
+
+def _rows(path) -> list[dict[str, str]]:
+    with open(path / "progress.csv") as handle:
+        return list(csv.DictReader(handle))
+
+
+class CountEpisodes(BaseCallback):
+    """Reads ``locals["dones"]`` as SB3's own callbacks do (``np.sum``), at every step."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.episodes = 0
+
+    def _on_step(self) -> bool:
+        self.episodes += int(np.sum(self.locals["dones"]))
+        return True
+
+
+@pytest.mark.parametrize(
+    "algo, env, kwargs",
+    [
+        (RPO, "WarpPendulum-v0", {"batch_size": 16, "n_envs": 8}),
+        (SHAC, "WarpPendulum-v0", {"n_envs": 8}),
+        (RPO, "toy", {}),  # one env's window is non-finite: excluded on the device
+    ],
+)
+def test_sync_free_training_equals_the_eager_path_to_float32_rounding(tmp_path, algo, env, kwargs):
+    weights, logged, episodes = {}, {}, {}
+    for sync_free in (True, False):
+        environment = PointMassEnv(num_envs=4, poison_step=0, poison_envs=[1]) if env == "toy" else env
+        model = algo("MlpPolicy", environment, n_steps=8, seed=2, critic_iterations=2, policy_kwargs=SMALL,
+                     sync_free=sync_free, **kwargs)  # fmt: skip
+        assert model.policy.actor_optimizer.defaults.get("fused") is (True if sync_free else None)
+        model.set_logger(configure(str(tmp_path / str(sync_free)), ["csv"]))
+        callback = CountEpisodes()
+        with pytest.warns(RuntimeWarning) if env == "toy" else _no_warning():
+            model.learn(8 * model.n_envs * 5, callback=callback)
+        weights[sync_free] = _parameters(model)
+        logged[sync_free] = _rows(tmp_path / str(sync_free))
+        episodes[sync_free] = (callback.episodes, len(model.ep_info_buffer), model._episode_num)
+    torch.testing.assert_close(weights[True], weights[False], rtol=1e-5, atol=1e-6)
+    assert episodes[True] == episodes[False]
+    assert len(logged[True]) == len(logged[False]) == 5
+    for fast, eager in zip(logged[True], logged[False], strict=True):
+        assert fast.keys() == eager.keys()
+        for key in ("train/kl", "train/critic_loss", "train/grad_norm_dR_du", "train/excluded_envs", "train/rho_max"):
+            if eager[key]:
+                assert float(fast[key]) == pytest.approx(float(eager[key]), rel=1e-4, abs=1e-6), key
+
+
+class _no_warning:
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+
+@pytest.mark.parametrize("sync_free", [True, False])
+def test_a_skipped_update_leaves_weights_and_optimizer_state_alone(sync_free):
+    env = PointMassEnv(num_envs=4, poison_step=8)  # every reward is NaN from the second window on
+    model = RPO("MlpPolicy", env, n_steps=8, policy_kwargs=SMALL, critic_iterations=1, sync_free=sync_free)
+    model.learn(8 * 4)
+    params = _parameters(model)
+    steps = [state["step"].clone() for state in model.policy.actor_optimizer.state.values()]
+    with pytest.warns(RuntimeWarning, match="non-finite"):
+        model.learn(8 * 4 * 2, reset_num_timesteps=False)
+    assert torch.equal(params, _parameters(model))
+    states = model.policy.actor_optimizer.state.values()
+    assert all(torch.equal(before, state["step"]) for before, state in zip(steps, states, strict=True))
+    assert model._consecutive_nonfinite == 2  # both iterations counted, the last one by learn()'s final readout
+
+
+@pytest.mark.parametrize("sync_free", [True, False])
+def test_non_finite_actions_stop_training_with_the_same_error_on_both_paths(sync_free):
+    model = RPO("MlpPolicy", "WarpPendulum-v0", n_envs=4, n_steps=8, policy_kwargs=SMALL, sync_free=sync_free)
+    model.learn(4 * 8)
+    with torch.no_grad():
+        next(model.policy.actor.parameters()).fill_(float("nan"))
+    params = _parameters(model)
+    with pytest.raises(NonFiniteTrainingError, match="non-finite actions from finite observations"):
+        model.learn(4 * 8, reset_num_timesteps=False)
+    assert torch.equal(params.isnan(), _parameters(model).isnan())  # nothing was trained on them
+    # the env checks its actions again once the window is over, for whoever steps it next
+    assert model.torch_env.check_finite
+    with pytest.raises(ValueError, match="NaN"):
+        model.torch_env.step(torch.full((4, 1), float("nan")))
+
+
+def test_the_readout_gives_back_every_value_with_its_shape_and_forgets_them():
+    readout = DeviceReadout()
+    readout.add("flag", torch.tensor(True))
+    readout.add("count", torch.tensor(7))
+    readout.add("grid", torch.arange(6, dtype=torch.float32).reshape(2, 3) / 3)
+    assert len(readout) == 3 and "grid" in readout
+    values = readout.read()
+    assert values["flag"].shape == () and bool(values["flag"]) and int(values["count"]) == 7
+    np.testing.assert_array_equal(values["grid"], (torch.arange(6, dtype=torch.float32).reshape(2, 3) / 3).numpy())
+    assert readout.read() == {}
+
+
+def test_a_host_array_reads_its_tensor_only_when_looked_at():
+    done = torch.tensor([True, False, True])
+    view = HostArray(done)
+    assert view._array is None and len(view) == 3
+    assert int(np.sum(view)) == 2 and view.sum() == 2 and bool(view[0]) and list(view) == [True, False, True]
+    np.testing.assert_array_equal(np.asarray(view, dtype=np.float32), [1.0, 0.0, 1.0])
+
+
+def test_the_masked_normaliser_update_equals_the_update_of_the_kept_rows():
+    generator = torch.Generator().manual_seed(0)
+    window = torch.randn(5, 6, 3, generator=generator) * 4 + 2
+    window[:, 2] = float("nan")  # an excluded env's rows must not reach the statistics
+    mask = torch.tensor([True, True, False, True, False, True])
+    masked, indexed = ObservationNormalizer(3), ObservationNormalizer(3)
+    earlier = torch.randn(10, 3, generator=generator)
+    for normalizer in (masked, indexed):
+        normalizer.update(earlier)
+    masked.update(window, mask=mask)
+    indexed.update(window[:, mask])
+    for name in ("mean", "var", "count"):
+        torch.testing.assert_close(getattr(masked, name), getattr(indexed, name), rtol=1e-12, atol=1e-12)
+    before = masked.mean.clone(), masked.var.clone(), masked.count.clone()
+    masked.update(window, mask=torch.zeros(6, dtype=torch.bool))
+    assert all(torch.equal(a, b) for a, b in zip(before, (masked.mean, masked.var, masked.count), strict=True))
