@@ -25,7 +25,6 @@ from typing import Any
 
 import numpy as np
 import torch
-import warp as wp
 from common import machine, print_table, write_json
 
 from sb3_rpo.rpo import window_returns
@@ -152,7 +151,6 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--tag", default=None)
     args = parser.parse_args()
-    wp.config.quiet = True
     torch.set_num_threads(1)
     result = analyse(
         args.env,

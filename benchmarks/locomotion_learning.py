@@ -34,7 +34,6 @@ from typing import Any
 
 import numpy as np
 import torch
-import warp as wp
 from common import RESULTS, machine, print_table, write_json, zoo_entry
 from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback
@@ -348,7 +347,6 @@ def main() -> None:
     parser.add_argument("--results", default=None, help="folder of the runs (default benchmarks/results/locomotion)")
     parser.add_argument("--report", action="store_true", help="aggregate the saved curves of --env, no training")
     args = parser.parse_args()
-    wp.config.quiet = True
     torch.set_num_threads(args.threads)
     if args.results is not None:
         global RUNS

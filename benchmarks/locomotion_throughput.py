@@ -78,9 +78,7 @@ def measure(
     mass_matrix_interval: int = 1,
 ) -> dict[str, Any]:
     """One configuration, in this process: best-of-``repeats`` windows, after a warm-up window."""
-    import warp as wp
 
-    wp.config.quiet = True
     import warp_envs  # noqa: F401  (registers the envs)
     from warp_envs import make_vector_env
 

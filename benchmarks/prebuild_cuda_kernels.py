@@ -91,7 +91,7 @@ def main() -> None:
         os.environ["WARP_CACHE_PATH"] = str(args.cache_dir.resolve())
     import warp as wp
 
-    wp.config.quiet = True
+    wp.config.log_level = wp.LOG_WARNING
     wp.init()
     launched, undo = record_launches()
     began = time.perf_counter()

@@ -180,7 +180,6 @@ def main() -> None:
     parser.add_argument("--tag", default=None)
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    wp.config.quiet = True
     results = [
         profile(env_id, num_envs, args.device, args.horizon, gemm, args.top, args.repeats)
         for env_id in args.envs

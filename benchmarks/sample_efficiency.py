@@ -18,7 +18,6 @@ import time
 
 import numpy as np
 import torch
-import warp as wp
 from common import RESULTS, EvaluationLog, machine, print_table, summary, write_json
 from stable_baselines3 import PPO
 
@@ -104,7 +103,6 @@ def main() -> None:
     parser.add_argument("--eval-episodes", type=int, default=32)
     parser.add_argument("--from-results", action="store_true", help="re-aggregate and re-plot the saved JSON, no training")
     args = parser.parse_args()
-    wp.config.quiet = True
     torch.set_num_threads(1)  # small networks: one thread is fastest, and runs do not compete for cores
 
     if args.from_results:

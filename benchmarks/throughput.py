@@ -15,7 +15,6 @@ import time
 
 import gymnasium
 import torch
-import warp as wp
 from common import RESULTS, machine, print_table, step_windows, write_json
 
 import warp_envs  # noqa: F401  (registers the envs)
@@ -73,7 +72,6 @@ def main() -> None:
     args = parser.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
-    wp.config.quiet = True
     tag = args.tag or torch.device(args.device).type
 
     rows, records = [], []

@@ -27,7 +27,6 @@ from collections.abc import Callable
 from pathlib import Path
 
 import torch
-import warp as wp
 from common import machine, print_table, write_json
 
 from sb3_rpo import RPO, SHAC
@@ -107,7 +106,6 @@ def main() -> None:
     parser.add_argument("--tag", default=None)
     parser.add_argument("--out-dir", type=Path, default=None, help="also write the result file here")
     args = parser.parse_args()
-    wp.config.quiet = True
     tag = args.tag or torch.device(args.device).type
     began = time.perf_counter()
     rows, records = [], []

@@ -61,9 +61,6 @@ class DifferentiableRolloutBuffer:
         self.device = torch.device(device)
         self.gamma = gamma
         self.gae_lambda = gae_lambda
-        self.reset()
-
-    def reset(self) -> None:
         shape = (self.buffer_size, self.n_envs)
         options = {"dtype": torch.float32, "device": self.device}
         self.observations = torch.zeros(*shape, self.obs_dim, **options)
@@ -79,6 +76,15 @@ class DifferentiableRolloutBuffer:
         self.dones = torch.zeros(*shape, dtype=torch.bool, device=self.device)
         self.returns = torch.zeros(*shape, **options)
         self.valid = torch.ones(*shape, **options)
+        self.full = False
+
+    def reset(self) -> None:
+        """Clear the window in place: the tensors keep their storage, so that a captured CUDA graph reading them
+        (:mod:`sb3_rpo.captured_critic`) reads each new window."""
+        for tensor in (self.observations, self.actions, self.dR_du, self.old_log_prob, self.old_mean, self.old_std,
+                       self.rewards, self.next_values, self.values, self.dones, self.returns):  # fmt: skip
+            tensor.zero_()
+        self.valid.fill_(1.0)
         self.full = False
 
     def exclude_envs(self, excluded: torch.Tensor) -> None:

@@ -29,6 +29,7 @@ from stable_baselines3.common.utils import FloatSchedule, LinearSchedule, get_de
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, VecNormalize
 
 from sb3_rpo.buffers import DifferentiableRolloutBuffer
+from sb3_rpo.captured_critic import CapturedCriticUpdate
 from sb3_rpo.policies import (
     RPOPolicy,
     diagonal_gaussian_entropy,
@@ -148,6 +149,10 @@ class RPO(OnPolicyAlgorithm):
         logs the ratio each window reached
     :param max_consecutive_nonfinite: raise :class:`NonFiniteTrainingError` after this many iterations in a row
         that had to skip an update for non-finite values
+    :param capture_critic_update: replay the critic phase (all minibatch steps and the target update) as one CUDA
+        graph, captured at the second update (:mod:`sb3_rpo.captured_critic`); ``None`` does so on a CUDA device when
+        ``sync_free`` holds and the optimizer is a fused Adam/AdamW, and falls back to the eager phase with a warning if
+        the capture fails
     :param sync_free: keep the rollout and the update free of host synchronisation, so that a GPU never waits for
         Python inside an iteration: the checks for non-finite values, the skipped updates and every diagnostic stay on
         the device and are read once per iteration, at the end of the window (:mod:`sb3_rpo.readout`); Adam and AdamW
@@ -198,6 +203,7 @@ class RPO(OnPolicyAlgorithm):
         dR_du_outlier_ratio: float | None = 1e4,
         max_consecutive_nonfinite: int = 5,
         sync_free: bool = True,
+        capture_critic_update: bool | None = None,
         env_kwargs: dict[str, Any] | None = None,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
@@ -254,6 +260,8 @@ class RPO(OnPolicyAlgorithm):
         self.dR_du_outlier_ratio = dR_du_outlier_ratio
         self.max_consecutive_nonfinite = max_consecutive_nonfinite
         self.sync_free = sync_free
+        self.capture_critic_update = capture_critic_update
+        self._captured_critic: CapturedCriticUpdate | None = None
         self._last_obs_tensor: torch.Tensor | None = None
         self._consecutive_nonfinite = 0
         self._rollout_stats: dict[str, float] = {}
@@ -402,6 +410,11 @@ class RPO(OnPolicyAlgorithm):
         self.rollout_buffer = DifferentiableRolloutBuffer(
             self.n_steps, self.n_envs, obs_dim, action_dim, self.device, gamma=self.gamma, gae_lambda=self.gae_lambda
         )
+        on_cuda = self.device.type == "cuda" and self.sync_free
+        if self.capture_critic_update and not on_cuda:
+            raise ValueError("capture_critic_update=True needs a CUDA device and sync_free=True")
+        capture = on_cuda if self.capture_critic_update is None else self.capture_critic_update
+        self._captured_critic = CapturedCriticUpdate(self) if capture else None
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         return ["policy", "policy.actor_optimizer", "policy.critic_optimizer"], []
@@ -415,6 +428,7 @@ class RPO(OnPolicyAlgorithm):
             "_rollout_stats",
             "_window_usable",
             "_device_values",
+            "_captured_critic",
         ]
 
     def _setup_learn(
@@ -438,10 +452,12 @@ class RPO(OnPolicyAlgorithm):
     def _update_learning_rates(self) -> None:
         actor_lr = self.lr_schedule(self._current_progress_remaining)
         critic_lr = self.critic_lr_schedule(self._current_progress_remaining)
-        for group in self.policy.actor_optimizer.param_groups:
-            group["lr"] = actor_lr
-        for group in self.policy.critic_optimizer.param_groups:
-            group["lr"] = critic_lr
+        for optimizer, lr in ((self.policy.actor_optimizer, actor_lr), (self.policy.critic_optimizer, critic_lr)):
+            for group in optimizer.param_groups:
+                if isinstance(group["lr"], torch.Tensor):
+                    group["lr"].fill_(lr)  # a captured step reads it from this tensor
+                else:
+                    group["lr"] = lr
         self.logger.record("train/learning_rate", actor_lr)
         self.logger.record("train/critic_learning_rate", critic_lr)
 
@@ -824,6 +840,10 @@ class RPO(OnPolicyAlgorithm):
             return {"critic_loss": nan}
         if on_device:
             skipped["critic targets"] = ~self._window_usable
+        if on_device and self._captured_critic is not None:
+            captured = self._captured_critic.run(skipped)
+            if captured is not None:
+                return captured
         critic_params = list(policy.critics.parameters())
         loss_sum, n_applied = zero, zero
         for _ in range(self.critic_iterations):

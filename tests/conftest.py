@@ -1,10 +1,8 @@
 import os
 
 import pytest
-import warp as wp
 
-# Warp prints a line per compiled module; keep the test log readable.
-wp.config.quiet = True
+# Warp keeps its kernels in the usual cache, also when a test run sets no environment (importing warp_envs keeps it quiet).
 os.environ.setdefault("WARP_CACHE_PATH", os.path.expanduser("~/.cache/warp"))
 
 

@@ -82,12 +82,24 @@ def test_an_iteration_waits_for_the_gpu_only_in_its_readout(algo, env_id, monkey
     assert all(torch.isfinite(p).all() for p in model.policy.parameters())
 
 
-def test_sync_free_and_eager_iterations_agree_on_cuda():
-    """The sync-free iteration (fused Adam, checks on the device) against the eager one on the same seed."""
-    weights = {}
-    for sync_free in (True, False):
-        model = RPO("MlpPolicy", "WarpPendulum-v0", n_envs=64, n_steps=8, batch_size=128, device="cuda:0", seed=1,
-                    sync_free=sync_free, policy_kwargs={"net_arch": [64, 64]})  # fmt: skip
-        model.learn(3 * 8 * 64)
-        weights[sync_free] = torch.cat([p.detach().flatten() for p in model.policy.parameters()])
-    torch.testing.assert_close(weights[True], weights[False], rtol=1e-4, atol=1e-5)
+@pytest.mark.parametrize("algo", ["RPO", "SHAC"])
+def test_captured_sync_free_and_eager_iterations_agree_on_cuda(algo):
+    """The default CUDA iteration (sync-free, critic phase replayed as a graph from the second update on) against the
+    sync-free one without the graph and the eager one, on the same seed, over updates that capture and replay."""
+    from sb3_rpo import SHAC
+
+    weights, captured = {}, {}
+    for name, options in {
+        "captured": {},
+        "sync_free": {"capture_critic_update": False},
+        "eager": {"sync_free": False},
+    }.items():
+        kwargs = {"batch_size": 128, **options} if algo == "RPO" else options
+        model = {"RPO": RPO, "SHAC": SHAC}[algo]("MlpPolicy", "WarpPendulum-v0", n_envs=64, n_steps=8, device="cuda:0",
+                                                 seed=1, policy_kwargs={"net_arch": [64, 64]}, **kwargs)  # fmt: skip
+        model.learn(4 * 8 * 64)
+        weights[name] = torch.cat([p.detach().flatten() for p in model.policy.parameters()])
+        captured[name] = model._captured_critic is not None and model._captured_critic.graph is not None
+    assert captured == {"captured": True, "sync_free": False, "eager": False}
+    torch.testing.assert_close(weights["captured"], weights["sync_free"], rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(weights["sync_free"], weights["eager"], rtol=1e-4, atol=1e-5)

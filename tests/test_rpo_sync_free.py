@@ -144,3 +144,10 @@ def test_the_masked_normaliser_update_equals_the_update_of_the_kept_rows():
     before = masked.mean.clone(), masked.var.clone(), masked.count.clone()
     masked.update(window, mask=torch.zeros(6, dtype=torch.bool))
     assert all(torch.equal(a, b) for a, b in zip(before, (masked.mean, masked.var, masked.count), strict=True))
+
+
+def test_a_captured_critic_update_needs_cuda_and_the_sync_free_path():
+    with pytest.raises(ValueError, match="capture_critic_update=True needs a CUDA device"):
+        RPO("MlpPolicy", "WarpPendulum-v0", n_envs=4, n_steps=8, policy_kwargs=SMALL, capture_critic_update=True)
+    model = RPO("MlpPolicy", "WarpPendulum-v0", n_envs=4, n_steps=8, policy_kwargs=SMALL)
+    assert model._captured_critic is None  # not on the CPU, where there are no CUDA graphs

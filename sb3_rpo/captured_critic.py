@@ -1,0 +1,178 @@
+"""The critic phase of an RPO/SHAC iteration as one CUDA graph: every TD(lambda) minibatch step and the target update.
+
+At a few thousand envs the critic's ``critic_iterations x n_critic_minibatches`` small steps (64 by default, each a
+forward, a backward, a gradient clip and an Adam step) cost more in Python and launch overhead than on the GPU.
+Captured once, they replay as one graph launch per iteration. What changes between iterations lives in tensors the
+graph reads: the rollout buffer (filled in place), the minibatch permutations (drawn before each replay, in the order
+the eager loop draws them), the learning rate, and whether the window was usable.
+
+The graph computes what :meth:`sb3_rpo.rpo.RPO._train_critic` computes on its sync-free path; a GPU test checks that
+both give the same weights. Anything that keeps a capture from working (another optimizer, a CPU device) falls back to
+that path.
+"""
+
+from __future__ import annotations
+
+import warnings
+from typing import TYPE_CHECKING, Any
+
+import torch
+
+if TYPE_CHECKING:
+    from sb3_rpo.rpo import RPO
+
+
+class CapturedCriticUpdate:
+    """Captures the critic phase of ``model`` at its first use and replays it at every later one.
+
+    :param model: the algorithm whose critic phase is captured (a CUDA device, ``sync_free`` and a fused Adam/AdamW)
+    """
+
+    def __init__(self, model: RPO) -> None:
+        self.model = model
+        self.graph: torch.cuda.CUDAGraph | None = None
+        self.error: str | None = None
+        self._key: tuple[Any, ...] | None = None
+
+    def _configuration(self) -> tuple[Any, ...]:
+        """What the captured graph bakes in: a change of any of these captures again."""
+        model = self.model
+        buffer = model.rollout_buffer
+        params = tuple(p.data_ptr() for p in model.policy.critics.parameters())
+        return (id(model.policy), id(buffer), params, model.critic_iterations, model.n_critic_minibatches, model.tau,
+                model.max_grad_norm)  # fmt: skip
+
+    def run(self, skipped: dict[str, torch.Tensor | int]) -> dict[str, torch.Tensor] | None:
+        """Replay the critic phase (capturing it first if needed).
+
+        :param skipped: skipped-step counts of this update, to add the critic's to
+        :return: the phase's statistics, or ``None`` if it cannot be captured (the caller then runs it eagerly)
+        """
+        if self.error is not None or not self.model.policy.critic_optimizer.state:
+            # The first update runs eagerly: it creates the optimizer's state, which the capture then keeps in place.
+            return None
+        if self.graph is None or self._key != self._configuration():
+            try:
+                self._capture()
+            except Exception as error:  # noqa: BLE001 - any failure falls back to the eager critic phase
+                self.error = f"{type(error).__name__}: {error}"
+                self.graph = None
+                warnings.warn(
+                    f"{type(self.model).__name__}: could not capture the critic update in a CUDA graph; running it "
+                    f"without (same results). {self.error}",
+                    RuntimeWarning,
+                    stacklevel=3,
+                )
+                return None
+        self._draw_orders()
+        self._usable.copy_(self.model._window_usable)
+        assert self.graph is not None
+        self.graph.replay()
+        skipped["critic targets"] = ~self._usable
+        skipped["critic loss"] = self._outputs["skipped_loss"].clone()
+        skipped["critic gradient"] = self._outputs["skipped_gradient"].clone()
+        nan = torch.full_like(self._outputs["loss_sum"], float("nan"))
+        applied = self._outputs["n_applied"]
+        return {"critic_loss": torch.where(applied > 0, self._outputs["loss_sum"] / applied.clamp(min=1), nan)}
+
+    # ----------------------------------------------------------------------------------------------
+    def _draw_orders(self) -> None:
+        """The minibatch permutations of this update, drawn as the eager loop draws them (one per pass)."""
+        if self._orders is not None:
+            for order in self._orders:
+                torch.randperm(order.shape[0], device=order.device, out=order)
+
+    def _capture(self) -> None:
+        model = self.model
+        policy = model.policy
+        device = model.device
+        optimizer = policy.critic_optimizer
+        if device.type != "cuda" or not model._skips_on_device(optimizer):
+            raise RuntimeError("a CUDA device, sync_free and a fused Adam/AdamW are needed")
+        buffer = model.rollout_buffer
+        total = buffer.buffer_size * buffer.n_envs
+        self._batch_size = max(1, total // model.n_critic_minibatches)
+        shuffled = self._batch_size < total
+        self._orders = (
+            [torch.empty(total, dtype=torch.int64, device=device) for _ in range(model.critic_iterations)]
+            if shuffled
+            else None
+        )
+        self._usable = torch.ones((), dtype=torch.bool, device=device)
+        self._outputs = {name: torch.zeros((), device=device) for name in ("loss_sum", "n_applied", "skipped_loss",
+                                                                           "skipped_gradient")}  # fmt: skip
+        self._found_inf = torch.zeros((), device=device)
+        # A captured Adam step reads its learning rate from a tensor (filled by RPO._update_learning_rates).
+        for group in optimizer.param_groups:
+            group["capturable"] = True
+            if not isinstance(group["lr"], torch.Tensor):
+                group["lr"] = torch.tensor(float(group["lr"]), device=device)
+        self._draw_orders()
+        # Warm up on the capture stream (lazy initialisations must not happen during capture), then put back every
+        # weight and optimizer state the warm-up moved: capturing itself runs nothing.
+        saved = self._snapshot()
+        stream = torch.cuda.Stream(device)
+        stream.wait_stream(torch.cuda.current_stream(device))
+        with torch.cuda.stream(stream), warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)  # "capturable=True ... running without graph capture"
+            self._body()
+        torch.cuda.current_stream(device).wait_stream(stream)
+        self._restore(saved)
+        graph = torch.cuda.CUDAGraph()
+        with torch.cuda.graph(graph, stream=stream):
+            self._body()
+        self.graph = graph
+        self._key = self._configuration()
+
+    def _body(self) -> None:
+        """The critic phase, written into static tensors (what is captured)."""
+        from sb3_rpo.rpo import masked_mean
+
+        model = self.model
+        policy = model.policy
+        optimizer = policy.critic_optimizer
+        buffer = model.rollout_buffer
+        observations = buffer.observations.reshape(-1, buffer.obs_dim)
+        returns, valid = buffer.returns.reshape(-1), buffer.valid.reshape(-1)
+        params = list(policy.critics.parameters())
+        outputs = self._outputs
+        for output in outputs.values():
+            output.zero_()
+        optimizer.found_inf = self._found_inf  # type: ignore[attr-defined]
+        total = observations.shape[0]
+        for iteration in range(model.critic_iterations):
+            for start in range(0, total, self._batch_size):
+                if self._orders is None:
+                    batch = (observations, returns, valid)
+                else:
+                    index = self._orders[iteration][start : start + self._batch_size]
+                    batch = (observations[index], returns[index], valid[index])
+                loss = masked_mean((policy.values(batch[0]) - batch[1]).square(), batch[2]).sum()
+                optimizer.zero_grad(set_to_none=False)
+                loss_finite = torch.isfinite(loss.detach())
+                loss.backward()
+                gradient_finite = torch.isfinite(torch.nn.utils.clip_grad_norm_(params, model.max_grad_norm))
+                applied = loss_finite & gradient_finite & self._usable
+                self._found_inf.copy_((~applied).to(torch.float32))
+                optimizer.step()
+                outputs["loss_sum"].add_(torch.where(applied, loss.detach(), torch.zeros_like(outputs["loss_sum"])))
+                outputs["n_applied"].add_(applied.to(torch.float32))
+                outputs["skipped_loss"].add_((~loss_finite & self._usable).to(torch.float32))
+                outputs["skipped_gradient"].add_((loss_finite & ~gradient_finite & self._usable).to(torch.float32))
+        weight = model.tau * self._usable.to(torch.float32)
+        with torch.no_grad():
+            for target, source in zip(policy.target_critics.parameters(), params, strict=True):
+                target.lerp_(source, weight)
+
+    def _snapshot(self) -> list[tuple[torch.Tensor, torch.Tensor]]:
+        policy = self.model.policy
+        tensors = [*policy.critics.parameters(), *policy.target_critics.parameters()]
+        for state in policy.critic_optimizer.state.values():
+            tensors += [value for value in state.values() if isinstance(value, torch.Tensor)]
+        return [(tensor, tensor.detach().clone()) for tensor in tensors]
+
+    @staticmethod
+    def _restore(saved: list[tuple[torch.Tensor, torch.Tensor]]) -> None:
+        with torch.no_grad():
+            for tensor, copy in saved:
+                tensor.copy_(copy)
