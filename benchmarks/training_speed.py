@@ -13,8 +13,10 @@ Each row is timed twice, on the same model after a warm-up iteration:
   ``learn()`` (logging, schedules, the KL and explained variance after the update). The extra synchronisations
   cost time of their own, which the split's total shows against the untouched one.
 
-``--modes eager sync_free`` compares ``sync_free=False`` (every check read on the host where it is made) with the
-default sync-free iteration, in one run on one machine. Writes ``benchmarks/results/training_speed_<tag>.json``.
+``--modes`` compares, in one run on one machine: ``eager`` (``sync_free=False``: every check read on the host where it
+is made, the iteration before issue 12), ``sync_free`` (no host reads inside the iteration, fused Adam, the critic
+phase launched eagerly) and ``captured`` (the default on CUDA: ``sync_free`` with the critic phase replayed as one
+CUDA graph). Writes ``benchmarks/results/training_speed_<tag>.json``.
 """
 
 from __future__ import annotations
@@ -65,9 +67,16 @@ def timed_phases(model: RPO, device: str) -> tuple[dict[str, float], Callable[[]
     return totals, undo
 
 
-def measure(algo: str, env_id: str, num_envs: int, device: str, iterations: int, net_arch: list[int], sync_free: bool):
+MODES = {
+    "eager": {"sync_free": False},
+    "sync_free": {"sync_free": True, "capture_critic_update": False},
+    "captured": {"sync_free": True, "capture_critic_update": True},
+}
+
+
+def measure(algo: str, env_id: str, num_envs: int, device: str, iterations: int, net_arch: list[int], mode: str):
     model = {"rpo": RPO, "shac": SHAC}[algo]("MlpPolicy", env_id, n_envs=num_envs, device=device, seed=0,
-                                             sync_free=sync_free, policy_kwargs={"net_arch": net_arch})  # fmt: skip
+                                             policy_kwargs={"net_arch": net_arch}, **MODES[mode])  # fmt: skip
     per_iteration = model.n_steps * num_envs
     model.learn(2 * per_iteration)  # warm-up: kernel compilation, graph capture, the allocator
     synchronize(device)
@@ -99,7 +108,8 @@ def main() -> None:
     parser.add_argument("--envs", nargs="+", default=["WarpPendulum-v0"])
     parser.add_argument("--algos", nargs="+", default=["rpo", "shac"])
     parser.add_argument("--num-envs", type=int, nargs="+", default=[64, 256])
-    parser.add_argument("--modes", nargs="+", default=["eager", "sync_free"], choices=["eager", "sync_free"])
+    parser.add_argument("--modes", nargs="+", default=None, choices=list(MODES),
+                        help="default: all three on CUDA, eager and sync_free on the CPU")  # fmt: skip
     parser.add_argument("--iterations", type=int, default=5)
     parser.add_argument("--net-arch", type=int, nargs="+", default=[400, 200, 100], help="rpo.md's default MLP")
     parser.add_argument("--time-budget", type=float, default=None, help="seconds; rows not started by then are skipped")
@@ -107,6 +117,8 @@ def main() -> None:
     parser.add_argument("--out-dir", type=Path, default=None, help="also write the result file here")
     args = parser.parse_args()
     tag = args.tag or torch.device(args.device).type
+    if args.modes is None:
+        args.modes = list(MODES) if args.device.startswith("cuda") else ["eager", "sync_free"]
     began = time.perf_counter()
     rows, records = [], []
     for env_id in args.envs:
@@ -116,8 +128,7 @@ def main() -> None:
                     if args.time_budget is not None and time.perf_counter() - began > args.time_budget:
                         print(f"time budget spent: {env_id} {algo} {num_envs} {mode} not measured", flush=True)
                         continue
-                    result = measure(algo, env_id, num_envs, args.device, args.iterations, args.net_arch,
-                                     sync_free=mode == "sync_free")  # fmt: skip
+                    result = measure(algo, env_id, num_envs, args.device, args.iterations, args.net_arch, mode)
                     records.append({"env": env_id, "algo": algo, "num_envs": num_envs, "mode": mode, **result})
                     split = result["split_seconds_per_iteration"]
                     rows.append([env_id, algo.upper(), num_envs, mode, f"{result['env_steps_per_second']:,.0f}",
