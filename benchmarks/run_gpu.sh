@@ -6,7 +6,10 @@
 #   GEMMS="tile dense"   also profile the dense GEMM path
 #   TRAIN_SECONDS=90     seconds of RPO training on Ant (4096 envs) at the end; 0 leaves it out
 #   SKIP_TESTS=1         leave the GPU tests out
-#   TRAINING_SPEED=1     also time RPO/SHAC iterations, eager and sync-free (benchmarks/training_speed.py)
+#   TRAINING_SPEED=1     also time RPO/SHAC iterations, eager, sync-free and captured (benchmarks/training_speed.py), and
+#                        the code of an earlier commit unpacked under .gpu/old (git archive <commit> sb3_rpo envs
+#                        benchmarks/training_speed.py benchmarks/common.py | tar -x -C .gpu/old), if present
+#   THROUGHPUT=0         leave the throughput table out
 # A kernel cache built on a CPU machine (benchmarks/prebuild_cuda_kernels.py) and packed as
 # .gpu/b/warp-cache-sm90.tar.xz is unpacked first: the warm-up then loads Newton's modules instead of compiling them.
 set -uo pipefail
@@ -27,12 +30,12 @@ timeout 170 python benchmarks/profile_step.py --device cuda:0 --envs WarpAnt-v0 
 echo "warm-up rc=$? ($(grep -c '(compiled)' /tmp/warmup.txt) modules compiled, $(grep -c '(cached)' /tmp/warmup.txt) loaded from the cache)" >> "$log"
 grep "(compiled)" /tmp/warmup.txt | head -n 20 >> "$log"
 # 2. Per-kernel times of one step (where the time goes) at 4096 envs.
-timeout 80 python benchmarks/profile_step.py --device cuda:0 --envs WarpAnt-v0 WarpHopper-v0 --num-envs 4096 \
+timeout 70 python benchmarks/profile_step.py --device cuda:0 --envs WarpAnt-v0 WarpHopper-v0 --num-envs 4096 \
     --gemm ${GEMMS:-tile} --horizon 8 --tag "$tag" > "$out/profile.txt" 2>&1
 echo "profile rc=$?" >> "$log"
 cp benchmarks/results/profile_step_"$tag".json "$out/" 2>/dev/null
 # 3. Throughput with and without graphs (writes locomotion_throughput_$tag.json into $out).
-timeout 130 python benchmarks/locomotion_throughput.py --device cuda:0 --envs WarpAnt-v0 WarpHopper-v0 \
+[ "${THROUGHPUT:-1}" = 1 ] && timeout 130 python benchmarks/locomotion_throughput.py --device cuda:0 --envs WarpAnt-v0 WarpHopper-v0 \
     --num-envs 4096 64 --recompute on --graphs both --repeats 2 --time-budget 120 --tag "$tag" \
     --out-dir "$out" > "$out/bench.txt" 2>&1
 echo "throughput rc=$?" >> "$log"
@@ -47,17 +50,24 @@ if [ "${TRAIN_SECONDS:-90}" -gt 0 ]; then
 fi
 # 4b. Seconds per training iteration and where they go, eager and sync-free (issue 12), most important rows first.
 if [ "${TRAINING_SPEED:-0}" = 1 ]; then
+    if [ -d .gpu/old/sb3_rpo ]; then
+        (cd .gpu/old && PYTHONPATH=$PWD:$PWD/envs:${PYTHONPATH:-} timeout 60 python benchmarks/training_speed.py \
+            --device cuda:0 --num-envs 4096 1024 16384 --iterations 3 --tag old_code) > "$out/training_speed_old.txt" 2>&1
+        echo "training speed (earlier commit) rc=$?" >> "$log"
+        cp .gpu/old/benchmarks/results/training_speed_old_code.json "$out/" 2>/dev/null
+        grep "^|" "$out/training_speed_old.txt" >> "$log"
+    fi
     timeout 100 python benchmarks/training_speed.py --device cuda:0 --envs WarpPendulum-v0 --num-envs 4096 1024 16384 \
         --iterations 3 --time-budget 80 --tag gpu_pendulum --out-dir "$out" > "$out/training_speed.txt" 2>&1
     echo "training speed (Pendulum) rc=$?" >> "$log"
-    timeout 150 python benchmarks/training_speed.py --device cuda:0 --envs WarpAnt-v0 --num-envs 4096 1024 16384 \
-        --iterations 2 --time-budget 110 --tag gpu_ant --out-dir "$out" >> "$out/training_speed.txt" 2>&1
+    timeout 120 python benchmarks/training_speed.py --device cuda:0 --envs WarpAnt-v0 --num-envs 4096 1024 \
+        --iterations 2 --time-budget 90 --tag gpu_ant --out-dir "$out" >> "$out/training_speed.txt" 2>&1
     echo "training speed (Ant) rc=$?" >> "$log"
     grep "^|" "$out/training_speed.txt" >> "$log"
 fi
 # 5. The GPU tests.
 if [ "${SKIP_TESTS:-0}" != 1 ]; then
-    timeout 120 python -m pytest tests/test_cuda.py tests/test_cuda_locomotion.py -m gpu -q -rA -p no:cacheprovider \
+    timeout 150 python -m pytest tests/test_cuda.py tests/test_cuda_locomotion.py -m gpu -q -rA -p no:cacheprovider \
         > /tmp/test_cuda.txt 2>&1
     echo "pytest rc=$?" >> "$log"
     tail -n 30 /tmp/test_cuda.txt >> "$log"
