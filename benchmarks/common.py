@@ -152,11 +152,13 @@ def summary(values: list[float | None]) -> str:
     return text + (f" ({missing} never)" if missing else "")
 
 
-def zoo_entry(algo: str, env_id: str) -> dict[str, Any]:
+def zoo_entry(algo: str, env_id: str, overrides: dict[str, Any] | None = None) -> dict[str, Any]:
     """This package's ``hyperparams/<algo>.yml`` entry for ``env_id``, as constructor keywords (rl-zoo3's conventions).
 
     ``lin_<x>`` becomes a linear schedule from ``x`` to 0 and ``policy_kwargs`` is evaluated as rl-zoo3 does;
     ``n_timesteps``, ``policy``, ``n_envs`` and ``normalize`` are left for the caller.
+
+    :param overrides: entries replacing the file's (before the conversions), like rl-zoo3's ``--hyperparams``
     """
     import yaml
     from stable_baselines3.common.utils import LinearSchedule
@@ -167,7 +169,7 @@ def zoo_entry(algo: str, env_id: str) -> dict[str, Any]:
         entries = yaml.load(handle, Loader=yaml.UnsafeLoader)  # noqa: S506 - our own file, rl-zoo3's loader
     if env_id not in entries:
         raise KeyError(f"{path} has no entry for {env_id}")
-    settings = dict(entries[env_id])
+    settings = {**entries[env_id], **(overrides or {})}
     for key, value in list(settings.items()):
         if isinstance(value, str) and value.startswith("lin_"):
             settings[key] = LinearSchedule(float(value[4:]), 0.0, 1.0)

@@ -34,6 +34,7 @@ from typing import Any
 
 import numpy as np
 import torch
+import yaml
 from common import RESULTS, machine, print_table, write_json, zoo_entry
 from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback
@@ -144,10 +145,16 @@ class CurveLog(BaseCallback):
 
 
 def make_model(
-    algo: str, env_id: str, seed: int, n_envs: int | None, run: Path, device: str = "cpu"
+    algo: str,
+    env_id: str,
+    seed: int,
+    n_envs: int | None,
+    run: Path,
+    device: str = "cpu",
+    overrides: dict[str, Any] | None = None,
 ) -> tuple[Any, dict[str, Any], bool]:
     """:return: the model (loaded from ``run`` when a checkpoint exists), its YAML settings, whether it was resumed"""
-    settings = zoo_entry(algo, env_id)
+    settings = zoo_entry(algo, env_id, overrides)
     settings.pop("n_timesteps", None)
     settings.pop("policy", None)
     n_envs = int(n_envs or settings.pop("n_envs"))
@@ -172,7 +179,7 @@ def make_model(
 
 def train(args: argparse.Namespace) -> None:
     run = run_dir(args.env, args.algo, args.seed)
-    model, settings, resumed = make_model(args.algo, args.env, args.seed, args.n_envs, run, args.device)
+    model, settings, resumed = make_model(args.algo, args.env, args.seed, args.n_envs, run, args.device, args.set)
     history, wall_offset = [], 0.0
     if resumed:
         saved = json.loads((run / "curve.json").read_text())
@@ -346,7 +353,16 @@ def main() -> None:
     parser.add_argument("--device", default="cpu", help="cpu or cuda:N (the policy and the simulation)")
     parser.add_argument("--results", default=None, help="folder of the runs (default benchmarks/results/locomotion)")
     parser.add_argument("--report", action="store_true", help="aggregate the saved curves of --env, no training")
+    parser.add_argument(
+        "--set",
+        nargs="+",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override entries of the YAML settings (values in YAML, e.g. kl_coef=1.0 learning_rate=lin_5e-4); "
+        "give such runs their own --results folder",
+    )
     args = parser.parse_args()
+    args.set = {key: yaml.safe_load(value) for key, value in (item.split("=", 1) for item in args.set)}
     torch.set_num_threads(args.threads)
     if args.results is not None:
         global RUNS

@@ -133,6 +133,14 @@ class RPO(OnPolicyAlgorithm):
         None (no mask)
     :param clip_range_high: ``c_high``: samples with ratio above ``1 + c_high`` are masked out; float, schedule or None
     :param kl_coef: weight ``lambda_kl`` of the closed-form KL(pi_old || pi_theta) penalty
+    :param dR_du_normalization: ``None`` uses the window's ``dR/du`` as it is; ``"rms"`` divides it by its root mean
+        square over the window's valid samples before the epochs, as PPO normalises advantages: the surrogate's gradient
+        then has the same scale on every env (it grows with ``|dR/du|``, ~70 on Hopper, while the KL term's does not),
+        so that ``kl_coef`` and the learning rate mean the same everywhere. Logged as ``train/dR_du_rms``
+    :param target_kl: stop the window's policy epochs before the first step at which KL(pi_old || pi_theta) of the
+        minibatch exceeds ``1.5 * target_kl`` (SB3's PPO rule); ``None`` runs every epoch. Decided on the device:
+        the remaining steps are skipped, not broken out of. ``train/kl_stopped`` logs whether it happened,
+        ``train/policy_steps`` how many steps were taken
     :param ent_coef: weight of the entropy bonus (entropy of the pre-tanh Gaussian)
     :param max_grad_norm: gradient-norm clip of the actor and of the critics
     :param critic_iterations: passes of critic regression per iteration
@@ -193,6 +201,8 @@ class RPO(OnPolicyAlgorithm):
         clip_range_low: float | Schedule | None = 0.8,
         clip_range_high: float | Schedule | None = 1.0,
         kl_coef: float = 0.2,
+        dR_du_normalization: str | None = None,
+        target_kl: float | None = None,
         ent_coef: float = 1e-3,
         max_grad_norm: float = 1.0,
         critic_iterations: int = 16,
@@ -250,6 +260,12 @@ class RPO(OnPolicyAlgorithm):
         self.clip_range_low = clip_range_low
         self.clip_range_high = clip_range_high
         self.kl_coef = kl_coef
+        if dR_du_normalization not in (None, "rms"):
+            raise ValueError(f"dR_du_normalization must be None or 'rms', got {dR_du_normalization!r}")
+        if target_kl is not None and not target_kl > 0:
+            raise ValueError(f"target_kl must be positive or None, got {target_kl}")
+        self.dR_du_normalization = dR_du_normalization
+        self.target_kl = target_kl
         self.critic_iterations = critic_iterations
         self.n_critic_minibatches = n_critic_minibatches
         self.tau = tau
@@ -738,7 +754,9 @@ class RPO(OnPolicyAlgorithm):
         )
         return low, high
 
-    def actor_loss(self, samples, ratio_bounds: tuple[float, float]) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    def actor_loss(
+        self, samples, ratio_bounds: tuple[float, float], dR_du_scale: torch.Tensor | float = 1.0
+    ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         """The RPO actor loss of a (mini)batch (rpo.md step 4).
 
         ``loss = -mean(w * <dR/du, u~>) + kl_coef * KL(pi_old || pi_theta) - ent_coef * H(pi_theta)`` with the noise
@@ -747,6 +765,7 @@ class RPO(OnPolicyAlgorithm):
 
         :param samples: a :class:`~sb3_rpo.buffers.PolicySamples` batch
         :param ratio_bounds: ``(1 - c_low, 1 + c_high)``
+        :param dR_du_scale: factor applied to ``dR/du`` (``dR_du_normalization``)
         :return: the loss and detached diagnostics (ratio, mask, kl, entropy)
         """
         mean, std = self.policy.distribution(samples.observations)
@@ -755,7 +774,7 @@ class RPO(OnPolicyAlgorithm):
         ratio = torch.exp(diagonal_gaussian_log_prob(samples.actions, mean, std) - samples.old_log_prob)
         inside = (ratio >= ratio_bounds[0]) & (ratio <= ratio_bounds[1]) & (samples.valid > 0)
         weight = (ratio * inside).detach()
-        surrogate = -masked_mean(weight * (samples.dR_du * u_regenerated).sum(dim=-1), samples.valid)
+        surrogate = -masked_mean(weight * (dR_du_scale * samples.dR_du * u_regenerated).sum(dim=-1), samples.valid)
         kl = masked_mean(diagonal_gaussian_kl(samples.old_mean, samples.old_std, mean, std), samples.valid)
         entropy = masked_mean(diagonal_gaussian_entropy(std), samples.valid)
         loss = surrogate + self.kl_coef * kl - self.ent_coef * entropy
@@ -808,22 +827,42 @@ class RPO(OnPolicyAlgorithm):
             skipped["every env's window (dR/du, returns or observations)"] = ~self._window_usable
         actor_params = list(policy.actor.parameters())
         ratio_bounds = self._clip_bounds()
+        buffer = self.rollout_buffer
+        stats: dict[str, torch.Tensor] = {}
+        dR_du_scale: torch.Tensor | float = 1.0
+        if self.dR_du_normalization == "rms":
+            count = (buffer.valid.sum() * buffer.action_dim).clamp(min=1.0)
+            rms = torch.sqrt((buffer.dR_du.square().sum(dim=-1) * buffer.valid).sum() / count)
+            dR_du_scale = 1.0 / rms.clamp(min=1e-8)
+            stats["dR_du_rms"] = rms
+        kl_stopped = torch.zeros((), dtype=torch.bool, device=self.device)
         loss_sum, n_applied, rho_max, inside_sum, n_inside = zero, zero, zero, zero, zero
         for _ in range(self.n_epochs):
-            for samples in self.rollout_buffer.policy_batches(self.batch_size):
-                loss, diagnostics = self.actor_loss(samples, ratio_bounds)
+            for samples in buffer.policy_batches(self.batch_size):
+                loss, diagnostics = self.actor_loss(samples, ratio_bounds, dR_du_scale)
+                if self.target_kl is not None:
+                    kl_stopped = kl_stopped | (diagnostics["kl"] > 1.5 * self.target_kl)
+                    if not self._skips_on_device(optimizer) and bool(kl_stopped):
+                        break
                 # Over the valid samples only: the placeholders of excluded envs carry no ratio.
                 valid = samples.valid > 0
                 n_valid = valid.sum()
                 rho_max = torch.maximum(rho_max, torch.where(valid, diagnostics["ratio"], zero).max())
                 inside_sum = inside_sum + torch.where(n_valid > 0, diagnostics["inside"].sum() / n_valid.clamp(min=1), zero)
                 n_inside = n_inside + (n_valid > 0)
-                applied = self._optimizer_step(optimizer, loss, actor_params, "actor", skipped)
+                applied = self._optimizer_step(optimizer, loss, actor_params, "actor", skipped, allowed=~kl_stopped)
                 loss_sum = loss_sum + torch.where(applied, loss.detach(), zero)
                 n_applied = n_applied + applied
+            else:
+                continue
+            break  # the eager path's target_kl stop
         self._n_updates += self.n_epochs
+        if self.target_kl is not None:
+            stats["kl_stopped"] = kl_stopped
         return {
+            **stats,
             "actor_loss": torch.where(n_applied > 0, loss_sum / n_applied.clamp(min=1), nan),
+            "policy_steps": n_applied,
             "rho_max": rho_max,
             "effective_sample_fraction": torch.where(n_inside > 0, inside_sum / n_inside.clamp(min=1), nan),
         }
@@ -875,9 +914,10 @@ class RPO(OnPolicyAlgorithm):
         params: list[torch.nn.Parameter],
         name: str,
         skipped: dict[str, torch.Tensor | int],
+        allowed: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """Backward, clip and step, unless the loss or the gradient is non-finite (or no env's window is usable):
-        then skip and count.
+        then skip and count. A step not ``allowed`` (``target_kl``'s stop) is skipped without being counted.
 
         On the device when the optimizer can skip a step there (its ``found_inf``, as ``torch.amp.GradScaler`` uses
         it): nothing is read on the host. Otherwise the checks are read on the host first.
@@ -890,6 +930,8 @@ class RPO(OnPolicyAlgorithm):
             loss.backward()
             gradient_finite = torch.isfinite(torch.nn.utils.clip_grad_norm_(params, self.max_grad_norm))
             applied = loss_finite & gradient_finite & self._window_usable
+            if allowed is not None:
+                applied = applied & allowed
             optimizer.found_inf = (~applied).to(torch.float32)  # type: ignore[attr-defined]
             optimizer.step()
             skipped[f"{name} loss"] = skipped.get(f"{name} loss", 0) + (~loss_finite & self._window_usable)

@@ -151,3 +151,39 @@ def test_a_captured_critic_update_needs_cuda_and_the_sync_free_path():
         RPO("MlpPolicy", "WarpPendulum-v0", n_envs=4, n_steps=8, policy_kwargs=SMALL, capture_critic_update=True)
     model = RPO("MlpPolicy", "WarpPendulum-v0", n_envs=4, n_steps=8, policy_kwargs=SMALL)
     assert model._captured_critic is None  # not on the CPU, where there are no CUDA graphs
+
+
+@pytest.mark.parametrize("sync_free", [True, False])
+def test_target_kl_stops_the_epochs_at_the_first_step_over_the_limit(tmp_path, sync_free):
+    """KL(old || new) is 0 before the first step and positive after it: a tiny target lets exactly one step through."""
+    weights = {}
+    for target_kl in (1e-12, None):
+        model = RPO("MlpPolicy", "WarpPendulum-v0", n_envs=4, n_steps=8, n_epochs=5, batch_size=8, seed=0,
+                    policy_kwargs=SMALL, critic_iterations=1, target_kl=target_kl, sync_free=sync_free)  # fmt: skip
+        model.set_logger(configure(str(tmp_path / str(target_kl)), ["csv"]))
+        model.learn(2 * 4 * 8)
+        last = _rows(tmp_path / str(target_kl))[-1]
+        weights[target_kl] = _parameters(model)
+        if target_kl is None:
+            assert float(last["train/policy_steps"]) == 5 * 4  # 5 epochs of 4 minibatches
+            assert "train/kl_stopped" not in last
+        else:
+            assert float(last["train/policy_steps"]) == 1 and float(last["train/kl_stopped"]) == 1
+    assert not torch.equal(weights[1e-12], weights[None])
+
+
+def test_rms_normalisation_scales_the_surrogate_by_the_windows_dR_du_rms(tmp_path):
+    model = RPO("MlpPolicy", "WarpPendulum-v0", n_envs=4, n_steps=8, seed=0, policy_kwargs=SMALL, critic_iterations=1,
+                dR_du_normalization="rms", kl_coef=0.0, ent_coef=0.0)  # fmt: skip
+    model.set_logger(configure(str(tmp_path), ["csv"]))
+    model.learn(4 * 8)
+    buffer = model.rollout_buffer
+    rms = float(buffer.dR_du.square().mean().sqrt())
+    # the update of this window is recorded at the end of learn(), to be written with the next dump
+    assert model.logger.name_to_value["train/dR_du_rms"] == pytest.approx(rms, rel=1e-5)
+    samples = next(buffer.policy_batches(None))
+    raw, _ = model.actor_loss(samples, (-np.inf, np.inf))
+    scaled, _ = model.actor_loss(samples, (-np.inf, np.inf), 1.0 / rms)
+    assert float(scaled) == pytest.approx(float(raw) / rms, rel=1e-5)
+    with pytest.raises(ValueError, match="dR_du_normalization"):
+        RPO("MlpPolicy", "WarpPendulum-v0", n_envs=4, n_steps=8, policy_kwargs=SMALL, dR_du_normalization="l2")
