@@ -10,6 +10,7 @@
 #                        the code of an earlier commit unpacked under .gpu/old (git archive <commit> sb3_rpo envs
 #                        benchmarks/training_speed.py benchmarks/common.py | tar -x -C .gpu/old), if present
 #   THROUGHPUT=0         leave the throughput table out
+#   PROFILE=0            leave the per-kernel profile out
 # A kernel cache built on a CPU machine (benchmarks/prebuild_cuda_kernels.py) and packed as
 # .gpu/b/warp-cache-sm90.tar.xz is unpacked first: the warm-up then loads Newton's modules instead of compiling them.
 set -uo pipefail
@@ -30,7 +31,7 @@ timeout 170 python benchmarks/profile_step.py --device cuda:0 --envs WarpAnt-v0 
 echo "warm-up rc=$? ($(grep -c '(compiled)' /tmp/warmup.txt) modules compiled, $(grep -c '(cached)' /tmp/warmup.txt) loaded from the cache)" >> "$log"
 grep "(compiled)" /tmp/warmup.txt | head -n 20 >> "$log"
 # 2. Per-kernel times of one step (where the time goes) at 4096 envs.
-timeout 70 python benchmarks/profile_step.py --device cuda:0 --envs WarpAnt-v0 WarpHopper-v0 --num-envs 4096 \
+[ "${PROFILE:-1}" = 1 ] && timeout 70 python benchmarks/profile_step.py --device cuda:0 --envs WarpAnt-v0 WarpHopper-v0 --num-envs 4096 \
     --gemm ${GEMMS:-tile} --horizon 8 --tag "$tag" > "$out/profile.txt" 2>&1
 echo "profile rc=$?" >> "$log"
 cp benchmarks/results/profile_step_"$tag".json "$out/" 2>/dev/null
