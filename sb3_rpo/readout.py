@@ -41,6 +41,9 @@ class HostArray:
         return self.array if dtype is None else self.array.astype(dtype)
 
     def __getattr__(self, name: str) -> Any:
+        # Private and special names are not delegated: copy and pickle probe them on instances not yet initialised.
+        if name.startswith("_"):
+            raise AttributeError(name)
         return getattr(self.array, name)
 
     def __getitem__(self, index: Any) -> Any:

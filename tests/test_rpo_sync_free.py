@@ -1,6 +1,8 @@
 """The sync-free iteration (checks and diagnostics on the device, one readout per iteration) against the eager one."""
 
+import copy
 import csv
+import pickle
 
 import numpy as np
 import pytest
@@ -126,6 +128,9 @@ def test_a_host_array_reads_its_tensor_only_when_looked_at():
     assert view._array is None and len(view) == 3
     assert int(np.sum(view)) == 2 and view.sum() == 2 and bool(view[0]) and list(view) == [True, False, True]
     np.testing.assert_array_equal(np.asarray(view, dtype=np.float32), [1.0, 0.0, 1.0])
+    # a callback may copy or pickle its locals
+    for copied in (copy.deepcopy(view), pickle.loads(pickle.dumps(view))):
+        np.testing.assert_array_equal(np.asarray(copied), [True, False, True])
 
 
 def test_the_masked_normaliser_update_equals_the_update_of_the_kept_rows():
