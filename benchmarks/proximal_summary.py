@@ -83,7 +83,7 @@ def plot(env_id: str, records: list[dict]) -> None:
                 linestyle="-" if record["seed"] % 2 == 0 else "--")  # fmt: skip
     ax.set_xlabel("env steps")
     ax.set_ylabel("evaluation return (8 deterministic episodes)")
-    ax.set_title(f"{env_id}: proximal-update variants (solid seed 0, dashed seed 1)")
+    ax.set_title(f"{env_id}: proximal-update variants (solid: even seeds, dashed: odd)")
     ax.legend()
     fig.tight_layout()
     path = RESULTS / f"proximal_{env_id}.png"

@@ -24,3 +24,7 @@ for seed in 0 1; do
     run target_kl rpo "$seed" target_kl=0.05
 done &
 wait
+# then seeds 2 and 3 of the shipped settings and of dR_du_normalization=rms, the two variants that came out closest
+for seed in 2 3; do run shipped rpo "$seed"; done &
+for seed in 2 3; do run rms rpo "$seed" dR_du_normalization=rms; done &
+wait
