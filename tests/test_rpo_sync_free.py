@@ -187,8 +187,8 @@ def test_rms_normalisation_scales_the_surrogate_by_the_windows_dR_du_rms(tmp_pat
     # the update of this window is recorded at the end of learn(), to be written with the next dump
     assert model.logger.name_to_value["train/dR_du_rms"] == pytest.approx(rms, rel=1e-5)
     samples = next(buffer.policy_batches(None))
-    raw, _ = model.actor_loss(samples, (-np.inf, np.inf))
-    scaled, _ = model.actor_loss(samples, (-np.inf, np.inf), 1.0 / rms)
+    raw = model.actor_loss(samples, (-np.inf, np.inf))[0].detach()
+    scaled = model.actor_loss(samples, (-np.inf, np.inf), 1.0 / rms)[0].detach()
     assert float(scaled) == pytest.approx(float(raw) / rms, rel=1e-5)
     with pytest.raises(ValueError, match="dR_du_normalization"):
         RPO("MlpPolicy", "WarpPendulum-v0", n_envs=4, n_steps=8, policy_kwargs=SMALL, dR_du_normalization="l2")
