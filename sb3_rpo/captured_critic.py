@@ -1,4 +1,4 @@
-"""The critic phase of an RPO/SHAC iteration as one CUDA graph: every TD(lambda) minibatch step and the target update.
+"""The critic phase of the sync-free RPO/SHAC iteration (rpo.md step 5), run as it is or replayed as one CUDA graph.
 
 At a few thousand envs the critic's ``critic_iterations x n_critic_minibatches`` small steps (64 by default, each a
 forward, a backward, a gradient clip and an Adam step) cost more in Python and launch overhead than on the GPU.
@@ -6,8 +6,8 @@ Captured once, they replay as one graph launch per iteration. What changes betwe
 graph reads: the rollout buffer (filled in place), the minibatch permutations (drawn before each replay, in the order
 the eager loop draws them), the learning rate, and whether the window was usable.
 
-The graph computes what :meth:`sb3_rpo.rpo.RPO._train_critic` computes on its sync-free path; a GPU test checks that
-both give the same weights. Anything that keeps a capture from working (another optimizer, a CPU device) falls back to
+The graph replays :func:`critic_phase`, which the sync-free path runs without a graph; a GPU test checks that both
+give the same weights. Anything that keeps a capture from working (another optimizer, a CPU device) falls back to
 that path.
 """
 
@@ -20,6 +20,85 @@ import torch
 
 if TYPE_CHECKING:
     from sb3_rpo.rpo import RPO
+
+
+CRITIC_OUTPUTS = ("loss_sum", "n_applied", "skipped_loss", "skipped_gradient")
+
+
+def minibatch_orders(model: RPO) -> list[torch.Tensor] | None:
+    """One permutation of the window's samples per critic pass, drawn as
+    :meth:`~sb3_rpo.buffers.DifferentiableRolloutBuffer.critic_batches` draws them (``None``: each pass is one batch)."""
+    buffer = model.rollout_buffer
+    total = buffer.buffer_size * buffer.n_envs
+    if max(1, total // model.n_critic_minibatches) >= total:
+        return None
+    return [torch.randperm(total, device=model.device) for _ in range(model.critic_iterations)]
+
+
+def critic_phase(
+    model: RPO,
+    orders: list[torch.Tensor] | None,
+    usable: torch.Tensor,
+    outputs: dict[str, torch.Tensor],
+    found_inf: torch.Tensor,
+) -> None:
+    """The critic phase of the sync-free path (rpo.md step 5): every TD(lambda) minibatch step, then the Polyak update
+    of the targets, with nothing read on the host. Run as it is, or captured in a CUDA graph.
+
+    A step is applied only if its loss and gradient are finite and the window was ``usable``; the fused optimizer skips
+    the others itself (``found_inf``). Counts and sums go into ``outputs`` (:data:`CRITIC_OUTPUTS`, zeroed first).
+
+    :param orders: the minibatch permutations of each pass (:func:`minibatch_orders`)
+    :param usable: bool 0-d tensor: whether any env's window was usable
+    :param outputs: the phase's statistics, written in place
+    :param found_inf: the optimizer's ``found_inf`` tensor, written in place before each step
+    """
+    from sb3_rpo.rpo import masked_mean
+
+    policy = model.policy
+    optimizer = policy.critic_optimizer
+    buffer = model.rollout_buffer
+    observations = buffer.observations.reshape(-1, buffer.obs_dim)
+    returns, valid = buffer.returns.reshape(-1), buffer.valid.reshape(-1)
+    params = list(policy.critics.parameters())
+    for output in outputs.values():
+        output.zero_()
+    optimizer.found_inf = found_inf  # type: ignore[attr-defined]
+    total = observations.shape[0]
+    batch_size = max(1, total // model.n_critic_minibatches)
+    for iteration in range(model.critic_iterations):
+        for start in range(0, total, batch_size):
+            if orders is None:
+                batch = (observations, returns, valid)
+            else:
+                index = orders[iteration][start : start + batch_size]
+                batch = (observations[index], returns[index], valid[index])
+            loss = masked_mean((policy.values(batch[0]) - batch[1]).square(), batch[2]).sum()
+            optimizer.zero_grad(set_to_none=False)
+            loss_finite = torch.isfinite(loss.detach())
+            loss.backward()
+            gradient_finite = torch.isfinite(torch.nn.utils.clip_grad_norm_(params, model.max_grad_norm))
+            applied = loss_finite & gradient_finite & usable
+            found_inf.copy_((~applied).to(torch.float32))
+            optimizer.step()
+            outputs["loss_sum"].add_(torch.where(applied, loss.detach(), torch.zeros_like(outputs["loss_sum"])))
+            outputs["n_applied"].add_(applied.to(torch.float32))
+            outputs["skipped_loss"].add_((~loss_finite & usable).to(torch.float32))
+            outputs["skipped_gradient"].add_((loss_finite & ~gradient_finite & usable).to(torch.float32))
+    # target <- (1 - tau) target + tau critic, only when the window was usable
+    weight = model.tau * usable.to(torch.float32)
+    with torch.no_grad():
+        for target, source in zip(policy.target_critics.parameters(), params, strict=True):
+            target.lerp_(source, weight)
+
+
+def critic_statistics(outputs: dict[str, torch.Tensor], skipped: dict[str, torch.Tensor | int]) -> dict[str, torch.Tensor]:
+    """The phase's mean loss, with its skipped steps added to ``skipped`` (copies: ``outputs`` may be overwritten)."""
+    skipped["critic loss"] = outputs["skipped_loss"].clone()
+    skipped["critic gradient"] = outputs["skipped_gradient"].clone()
+    applied = outputs["n_applied"]
+    mean = outputs["loss_sum"] / applied.clamp(min=1)
+    return {"critic_loss": torch.where(applied > 0, mean, torch.full_like(mean, float("nan")))}
 
 
 class CapturedCriticUpdate:
@@ -68,12 +147,7 @@ class CapturedCriticUpdate:
         self._usable.copy_(self.model._window_usable)
         assert self.graph is not None
         self.graph.replay()
-        skipped["critic targets"] = ~self._usable
-        skipped["critic loss"] = self._outputs["skipped_loss"].clone()
-        skipped["critic gradient"] = self._outputs["skipped_gradient"].clone()
-        nan = torch.full_like(self._outputs["loss_sum"], float("nan"))
-        applied = self._outputs["n_applied"]
-        return {"critic_loss": torch.where(applied > 0, self._outputs["loss_sum"] / applied.clamp(min=1), nan)}
+        return critic_statistics(self._outputs, skipped)
 
     # ----------------------------------------------------------------------------------------------
     def _draw_orders(self) -> None:
@@ -89,18 +163,9 @@ class CapturedCriticUpdate:
         optimizer = policy.critic_optimizer
         if device.type != "cuda" or not model._skips_on_device(optimizer):
             raise RuntimeError("a CUDA device, sync_free and a fused Adam/AdamW are needed")
-        buffer = model.rollout_buffer
-        total = buffer.buffer_size * buffer.n_envs
-        self._batch_size = max(1, total // model.n_critic_minibatches)
-        shuffled = self._batch_size < total
-        self._orders = (
-            [torch.empty(total, dtype=torch.int64, device=device) for _ in range(model.critic_iterations)]
-            if shuffled
-            else None
-        )
+        self._orders = minibatch_orders(model)  # static from now on: redrawn in place before each replay
         self._usable = torch.ones((), dtype=torch.bool, device=device)
-        self._outputs = {name: torch.zeros((), device=device) for name in ("loss_sum", "n_applied", "skipped_loss",
-                                                                           "skipped_gradient")}  # fmt: skip
+        self._outputs = {name: torch.zeros((), device=device) for name in CRITIC_OUTPUTS}
         self._found_inf = torch.zeros((), device=device)
         # A captured Adam step reads its learning rate from a tensor (filled by RPO._update_learning_rates).
         for group in optimizer.param_groups:
@@ -125,44 +190,8 @@ class CapturedCriticUpdate:
         self._key = self._configuration()
 
     def _body(self) -> None:
-        """The critic phase, written into static tensors (what is captured)."""
-        from sb3_rpo.rpo import masked_mean
-
-        model = self.model
-        policy = model.policy
-        optimizer = policy.critic_optimizer
-        buffer = model.rollout_buffer
-        observations = buffer.observations.reshape(-1, buffer.obs_dim)
-        returns, valid = buffer.returns.reshape(-1), buffer.valid.reshape(-1)
-        params = list(policy.critics.parameters())
-        outputs = self._outputs
-        for output in outputs.values():
-            output.zero_()
-        optimizer.found_inf = self._found_inf  # type: ignore[attr-defined]
-        total = observations.shape[0]
-        for iteration in range(model.critic_iterations):
-            for start in range(0, total, self._batch_size):
-                if self._orders is None:
-                    batch = (observations, returns, valid)
-                else:
-                    index = self._orders[iteration][start : start + self._batch_size]
-                    batch = (observations[index], returns[index], valid[index])
-                loss = masked_mean((policy.values(batch[0]) - batch[1]).square(), batch[2]).sum()
-                optimizer.zero_grad(set_to_none=False)
-                loss_finite = torch.isfinite(loss.detach())
-                loss.backward()
-                gradient_finite = torch.isfinite(torch.nn.utils.clip_grad_norm_(params, model.max_grad_norm))
-                applied = loss_finite & gradient_finite & self._usable
-                self._found_inf.copy_((~applied).to(torch.float32))
-                optimizer.step()
-                outputs["loss_sum"].add_(torch.where(applied, loss.detach(), torch.zeros_like(outputs["loss_sum"])))
-                outputs["n_applied"].add_(applied.to(torch.float32))
-                outputs["skipped_loss"].add_((~loss_finite & self._usable).to(torch.float32))
-                outputs["skipped_gradient"].add_((loss_finite & ~gradient_finite & self._usable).to(torch.float32))
-        weight = model.tau * self._usable.to(torch.float32)
-        with torch.no_grad():
-            for target, source in zip(policy.target_critics.parameters(), params, strict=True):
-                target.lerp_(source, weight)
+        """What is captured: the critic phase over the static tensors."""
+        critic_phase(self.model, self._orders, self._usable, self._outputs, self._found_inf)
 
     def _snapshot(self) -> list[tuple[torch.Tensor, torch.Tensor]]:
         policy = self.model.policy

@@ -29,7 +29,7 @@ from stable_baselines3.common.utils import FloatSchedule, LinearSchedule, get_de
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, VecNormalize
 
 from sb3_rpo.buffers import DifferentiableRolloutBuffer
-from sb3_rpo.captured_critic import CapturedCriticUpdate
+from sb3_rpo.captured_critic import CRITIC_OUTPUTS, CapturedCriticUpdate, critic_phase, critic_statistics, minibatch_orders
 from sb3_rpo.policies import (
     RPOPolicy,
     diagonal_gaussian_entropy,
@@ -879,10 +879,14 @@ class RPO(OnPolicyAlgorithm):
             return {"critic_loss": nan}
         if on_device:
             skipped["critic targets"] = ~self._window_usable
-        if on_device and self._captured_critic is not None:
-            captured = self._captured_critic.run(skipped)
-            if captured is not None:
-                return captured
+        if on_device:
+            if self._captured_critic is not None:
+                captured = self._captured_critic.run(skipped)
+                if captured is not None:
+                    return captured
+            outputs = {name: torch.zeros((), device=self.device) for name in CRITIC_OUTPUTS}
+            critic_phase(self, minibatch_orders(self), self._window_usable, outputs, torch.zeros((), device=self.device))
+            return critic_statistics(outputs, skipped)
         critic_params = list(policy.critics.parameters())
         loss_sum, n_applied = zero, zero
         for _ in range(self.critic_iterations):
@@ -892,15 +896,7 @@ class RPO(OnPolicyAlgorithm):
                 applied = self._optimizer_step(optimizer, critic_loss, critic_params, "critic", skipped)
                 loss_sum = loss_sum + torch.where(applied, critic_loss.detach(), zero)
                 n_applied = n_applied + applied
-        sources, targets = list(policy.critics.parameters()), list(policy.target_critics.parameters())
-        if on_device:
-            # target <- (1 - tau) target + tau critic, only when the window was usable; decided on the device
-            weight = self.tau * self._window_usable.to(targets[0].dtype)
-            with torch.no_grad():
-                for target, source in zip(targets, sources, strict=True):
-                    target.lerp_(source, weight)
-        else:
-            polyak_update(sources, targets, self.tau)
+        polyak_update(policy.critics.parameters(), policy.target_critics.parameters(), self.tau)
         return {"critic_loss": torch.where(n_applied > 0, loss_sum / n_applied.clamp(min=1), nan)}
 
     def _skips_on_device(self, optimizer: torch.optim.Optimizer) -> bool:
