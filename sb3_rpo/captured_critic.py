@@ -25,13 +25,19 @@ if TYPE_CHECKING:
 CRITIC_OUTPUTS = ("loss_sum", "n_applied", "skipped_loss", "skipped_gradient")
 
 
-def minibatch_orders(model: RPO) -> list[torch.Tensor] | None:
+def minibatch_orders(model: RPO, draw: bool = True) -> list[torch.Tensor] | None:
     """One permutation of the window's samples per critic pass, drawn as
-    :meth:`~sb3_rpo.buffers.DifferentiableRolloutBuffer.critic_batches` draws them (``None``: each pass is one batch)."""
+    :meth:`~sb3_rpo.buffers.DifferentiableRolloutBuffer.critic_batches` draws them (``None``: each pass is one batch).
+
+    :param draw: False gives the identity instead, drawing nothing (buffers for a graph, filled before each replay,
+        so that the random stream stays the one of the path without a graph)
+    """
     buffer = model.rollout_buffer
     total = buffer.buffer_size * buffer.n_envs
     if max(1, total // model.n_critic_minibatches) >= total:
         return None
+    if not draw:
+        return [torch.arange(total, device=model.device) for _ in range(model.critic_iterations)]
     return [torch.randperm(total, device=model.device) for _ in range(model.critic_iterations)]
 
 
@@ -163,7 +169,7 @@ class CapturedCriticUpdate:
         optimizer = policy.critic_optimizer
         if device.type != "cuda" or not model._skips_on_device(optimizer):
             raise RuntimeError("a CUDA device, sync_free and a fused Adam/AdamW are needed")
-        self._orders = minibatch_orders(model)  # static from now on: redrawn in place before each replay
+        self._orders = minibatch_orders(model, draw=False)  # static from now on: drawn in place before each replay
         self._usable = torch.ones((), dtype=torch.bool, device=device)
         self._outputs = {name: torch.zeros((), device=device) for name in CRITIC_OUTPUTS}
         self._found_inf = torch.zeros((), device=device)
@@ -172,7 +178,6 @@ class CapturedCriticUpdate:
             group["capturable"] = True
             if not isinstance(group["lr"], torch.Tensor):
                 group["lr"] = torch.tensor(float(group["lr"]), device=device)
-        self._draw_orders()
         # Warm up on the capture stream (lazy initialisations must not happen during capture), then put back every
         # weight and optimizer state the warm-up moved: capturing itself runs nothing.
         saved = self._snapshot()

@@ -432,6 +432,22 @@ class RPO(OnPolicyAlgorithm):
         capture = on_cuda if self.capture_critic_update is None else self.capture_critic_update
         self._captured_critic = CapturedCriticUpdate(self) if capture else None
 
+    def set_parameters(
+        self,
+        load_path_or_dict: str | dict[str, torch.Tensor],
+        exact_match: bool = True,
+        device: torch.device | str = "auto",
+    ) -> None:
+        super().set_parameters(load_path_or_dict, exact_match=exact_match, device=device)
+        # An optimizer saved after a critic graph was captured holds the graph's settings (a captured step, a learning
+        # rate in a CUDA tensor); this model captures its own graph, if any, and until then steps as usual.
+        for optimizer in (self.policy.actor_optimizer, self.policy.critic_optimizer):
+            for group in optimizer.param_groups:
+                if isinstance(group.get("lr"), torch.Tensor):
+                    group["lr"] = float(group["lr"])
+                if group.get("capturable"):
+                    group["capturable"] = False
+
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         return ["policy", "policy.actor_optimizer", "policy.critic_optimizer"], []
 

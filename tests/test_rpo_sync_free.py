@@ -192,3 +192,19 @@ def test_rms_normalisation_scales_the_surrogate_by_the_windows_dR_du_rms(tmp_pat
     assert float(scaled) == pytest.approx(float(raw) / rms, rel=1e-5)
     with pytest.raises(ValueError, match="dR_du_normalization"):
         RPO("MlpPolicy", "WarpPendulum-v0", n_envs=4, n_steps=8, policy_kwargs=SMALL, dR_du_normalization="l2")
+
+
+def test_a_model_saved_with_captured_optimizer_settings_loads_and_trains_on_the_cpu(tmp_path):
+    """What a critic graph leaves in the optimizer (a captured step, a tensor learning rate) must not follow a saved
+    model onto a device without graphs."""
+    model = RPO("MlpPolicy", "WarpPendulum-v0", n_envs=4, n_steps=8, policy_kwargs=SMALL, critic_iterations=1)
+    model.learn(4 * 8)
+    for group in model.policy.critic_optimizer.param_groups:  # as CapturedCriticUpdate leaves them on a GPU
+        group["capturable"], group["lr"] = True, torch.tensor(float(group["lr"]))
+    model.save(tmp_path / "model.zip")
+    loaded = RPO.load(tmp_path / "model.zip", env="WarpPendulum-v0")
+    group = loaded.policy.critic_optimizer.param_groups[0]
+    assert group["capturable"] is False and isinstance(group["lr"], float)
+    params = _parameters(loaded)
+    loaded.learn(4 * 8, reset_num_timesteps=False)
+    assert not torch.equal(params, _parameters(loaded))
