@@ -41,6 +41,34 @@ def minibatch_orders(model: RPO, draw: bool = True) -> list[torch.Tensor] | None
     return [torch.randperm(total, device=model.device) for _ in range(model.critic_iterations)]
 
 
+def step_unless_nonfinite(
+    optimizer: torch.optim.Optimizer,
+    loss: torch.Tensor,
+    params: list[torch.nn.Parameter],
+    max_grad_norm: float,
+    gate: torch.Tensor,
+    found_inf: torch.Tensor,
+    set_to_none: bool = True,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """One clipped step of a fused Adam/AdamW, skipped on the device (its ``found_inf``, as ``torch.amp.GradScaler``
+    uses it) when the loss or the gradient is non-finite or ``gate`` is false: nothing is read on the host.
+
+    :param gate: bool 0-d tensor: whether the step may be taken at all
+    :param found_inf: the tensor handed to the optimizer as ``found_inf``, written in place
+    :param set_to_none: how the gradients are cleared first (a captured graph needs them kept, ``False``)
+    :return: whether the step was applied, whether the loss was finite, whether the gradient was
+    """
+    optimizer.zero_grad(set_to_none=set_to_none)
+    loss_finite = torch.isfinite(loss.detach())
+    loss.backward()
+    gradient_finite = torch.isfinite(torch.nn.utils.clip_grad_norm_(params, max_grad_norm))
+    applied = loss_finite & gradient_finite & gate
+    found_inf.copy_((~applied).to(torch.float32))
+    optimizer.found_inf = found_inf  # type: ignore[attr-defined]
+    optimizer.step()
+    return applied, loss_finite, gradient_finite
+
+
 def critic_phase(
     model: RPO,
     orders: list[torch.Tensor] | None,
@@ -69,7 +97,6 @@ def critic_phase(
     params = list(policy.critics.parameters())
     for output in outputs.values():
         output.zero_()
-    optimizer.found_inf = found_inf  # type: ignore[attr-defined]
     total = observations.shape[0]
     batch_size = max(1, total // model.n_critic_minibatches)
     for iteration in range(model.critic_iterations):
@@ -80,13 +107,9 @@ def critic_phase(
                 index = orders[iteration][start : start + batch_size]
                 batch = (observations[index], returns[index], valid[index])
             loss = masked_mean((policy.values(batch[0]) - batch[1]).square(), batch[2]).sum()
-            optimizer.zero_grad(set_to_none=False)
-            loss_finite = torch.isfinite(loss.detach())
-            loss.backward()
-            gradient_finite = torch.isfinite(torch.nn.utils.clip_grad_norm_(params, model.max_grad_norm))
-            applied = loss_finite & gradient_finite & usable
-            found_inf.copy_((~applied).to(torch.float32))
-            optimizer.step()
+            applied, loss_finite, gradient_finite = step_unless_nonfinite(
+                optimizer, loss, params, model.max_grad_norm, usable, found_inf, set_to_none=False
+            )
             outputs["loss_sum"].add_(torch.where(applied, loss.detach(), torch.zeros_like(outputs["loss_sum"])))
             outputs["n_applied"].add_(applied.to(torch.float32))
             outputs["skipped_loss"].add_((~loss_finite & usable).to(torch.float32))

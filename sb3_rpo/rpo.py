@@ -29,7 +29,14 @@ from stable_baselines3.common.utils import FloatSchedule, LinearSchedule, get_de
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, VecNormalize
 
 from sb3_rpo.buffers import DifferentiableRolloutBuffer
-from sb3_rpo.captured_critic import CRITIC_OUTPUTS, CapturedCriticUpdate, critic_phase, critic_statistics, minibatch_orders
+from sb3_rpo.captured_critic import (
+    CRITIC_OUTPUTS,
+    CapturedCriticUpdate,
+    critic_phase,
+    critic_statistics,
+    minibatch_orders,
+    step_unless_nonfinite,
+)
 from sb3_rpo.policies import (
     RPOPolicy,
     diagonal_gaussian_entropy,
@@ -895,7 +902,6 @@ class RPO(OnPolicyAlgorithm):
             return {"critic_loss": nan}
         if on_device:
             skipped["critic targets"] = ~self._window_usable
-        if on_device:
             if self._captured_critic is not None:
                 captured = self._captured_critic.run(skipped)
                 if captured is not None:
@@ -936,21 +942,18 @@ class RPO(OnPolicyAlgorithm):
 
         :return: whether the step was applied (a bool tensor)
         """
-        optimizer.zero_grad(set_to_none=True)
         if self._skips_on_device(optimizer):
-            loss_finite = torch.isfinite(loss.detach())
-            loss.backward()
-            gradient_finite = torch.isfinite(torch.nn.utils.clip_grad_norm_(params, self.max_grad_norm))
-            applied = loss_finite & gradient_finite & self._window_usable
-            if allowed is not None:
-                applied = applied & allowed
-            optimizer.found_inf = (~applied).to(torch.float32)  # type: ignore[attr-defined]
-            optimizer.step()
+            gate = self._window_usable if allowed is None else self._window_usable & allowed
+            found_inf = torch.empty((), device=self.device)
+            applied, loss_finite, gradient_finite = step_unless_nonfinite(
+                optimizer, loss, params, self.max_grad_norm, gate, found_inf
+            )
             skipped[f"{name} loss"] = skipped.get(f"{name} loss", 0) + (~loss_finite & self._window_usable)
             skipped[f"{name} gradient"] = skipped.get(f"{name} gradient", 0) + (
                 loss_finite & ~gradient_finite & self._window_usable
             )
             return applied
+        optimizer.zero_grad(set_to_none=True)
         applied = False
         if not bool(torch.isfinite(loss)):
             skipped[f"{name} loss"] = skipped.get(f"{name} loss", 0) + 1
