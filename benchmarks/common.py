@@ -153,26 +153,7 @@ def summary(values: list[float | None]) -> str:
 
 
 def zoo_entry(algo: str, env_id: str, overrides: dict[str, Any] | None = None) -> dict[str, Any]:
-    """This package's ``hyperparams/<algo>.yml`` entry for ``env_id``, as constructor keywords (rl-zoo3's conventions).
+    """This package's ``hyperparams/<algo>.yml`` entry for ``env_id`` (:func:`sb3_rpo.hyperparams.shipped_entry`)."""
+    from sb3_rpo.hyperparams import shipped_entry
 
-    ``lin_<x>`` becomes a linear schedule from ``x`` to 0 and ``policy_kwargs`` is evaluated as rl-zoo3 does;
-    ``n_timesteps``, ``policy``, ``n_envs`` and ``normalize`` are left for the caller.
-
-    :param overrides: entries replacing the file's (before the conversions), like rl-zoo3's ``--hyperparams``
-    """
-    import yaml
-    from stable_baselines3.common.utils import LinearSchedule
-    from torch import nn  # noqa: F401  (policy_kwargs may name nn.ReLU)
-
-    path = Path(__file__).resolve().parents[1] / "hyperparams" / f"{algo}.yml"
-    with open(path) as handle:
-        entries = yaml.load(handle, Loader=yaml.UnsafeLoader)  # noqa: S506 - our own file, rl-zoo3's loader
-    if env_id not in entries:
-        raise KeyError(f"{path} has no entry for {env_id}")
-    settings = {**entries[env_id], **(overrides or {})}
-    for key, value in list(settings.items()):
-        if isinstance(value, str) and value.startswith("lin_"):
-            settings[key] = LinearSchedule(float(value[4:]), 0.0, 1.0)
-    if isinstance(settings.get("policy_kwargs"), str):
-        settings["policy_kwargs"] = eval(settings["policy_kwargs"])  # noqa: S307 - rl-zoo3 does the same
-    return settings
+    return shipped_entry(algo, env_id, overrides)

@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING, Any
 import torch
 
 if TYPE_CHECKING:
+    from sb3_rpo.data_parallel import DataParallel
     from sb3_rpo.rpo import RPO
 
 
@@ -49,6 +50,8 @@ def step_unless_nonfinite(
     gate: torch.Tensor,
     found_inf: torch.Tensor,
     set_to_none: bool = True,
+    data_parallel: DataParallel | None = None,
+    weight: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """One clipped step of a fused Adam/AdamW, skipped on the device (its ``found_inf``, as ``torch.amp.GradScaler``
     uses it) when the loss or the gradient is non-finite or ``gate`` is false: nothing is read on the host.
@@ -56,11 +59,16 @@ def step_unless_nonfinite(
     :param gate: bool 0-d tensor: whether the step may be taken at all
     :param found_inf: the tensor handed to the optimizer as ``found_inf``, written in place
     :param set_to_none: how the gradients are cleared first (a captured graph needs them kept, ``False``)
-    :return: whether the step was applied, whether the loss was finite, whether the gradient was
+    :param data_parallel: average the gradient and the loss over the ranks first, each weighted by ``weight``
+        (:meth:`~sb3_rpo.data_parallel.DataParallel.average_gradients`), so that every rank takes or skips the same step
+    :return: whether the step was applied, whether the (averaged) loss was finite, whether the gradient was
     """
     optimizer.zero_grad(set_to_none=set_to_none)
-    loss_finite = torch.isfinite(loss.detach())
     loss.backward()
+    if data_parallel is not None:
+        assert weight is not None
+        loss = data_parallel.average_gradients(params, loss, weight)
+    loss_finite = torch.isfinite(loss.detach())
     gradient_finite = torch.isfinite(torch.nn.utils.clip_grad_norm_(params, max_grad_norm))
     applied = loss_finite & gradient_finite & gate
     found_inf.copy_((~applied).to(torch.float32))
@@ -108,8 +116,9 @@ def critic_phase(
                 batch = (observations[index], returns[index], valid[index])
             loss = masked_mean((policy.values(batch[0]) - batch[1]).square(), batch[2]).sum()
             applied, loss_finite, gradient_finite = step_unless_nonfinite(
-                optimizer, loss, params, model.max_grad_norm, usable, found_inf, set_to_none=False
-            )
+                optimizer, loss, params, model.max_grad_norm, usable, found_inf, set_to_none=False,
+                data_parallel=model._data_parallel, weight=batch[2].sum(),
+            )  # fmt: skip
             outputs["loss_sum"].add_(torch.where(applied, loss.detach(), torch.zeros_like(outputs["loss_sum"])))
             outputs["n_applied"].add_(applied.to(torch.float32))
             outputs["skipped_loss"].add_((~loss_finite & usable).to(torch.float32))

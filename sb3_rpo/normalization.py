@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import torch
 from torch import nn
 
@@ -40,30 +42,44 @@ class ObservationNormalizer(nn.Module):
         return torch.clamp((obs - mean) / std, -self.clip, self.clip)
 
     @torch.no_grad()
-    def update(self, obs: torch.Tensor, mask: torch.Tensor | None = None) -> None:
+    def update(
+        self,
+        obs: torch.Tensor,
+        mask: torch.Tensor | None = None,
+        sum_over_ranks: Callable[[torch.Tensor], torch.Tensor] | None = None,
+    ) -> None:
         """Fold a batch of raw observations ``(..., obs_dim)`` into the statistics.
 
         :param obs: raw observations
         :param mask: which observations to fold in, broadcastable to ``obs.shape[:-1]`` (e.g. ``(num_envs,)`` for a
             window ``(H, num_envs, obs_dim)``); None for all. Applied as weights, never as an index, so that the
             update needs nothing from the host; an empty mask leaves the statistics as they are
+        :param sum_over_ranks: under data parallelism, the sum of a tensor over the ranks
+            (:meth:`~sb3_rpo.data_parallel.DataParallel.sum`): every rank then folds in the batch of all ranks
         """
         if not self.enabled:
             return
         obs_dim = self.mean.shape[0]
-        batch = obs.detach().to(torch.float64)
+        flat = obs.detach().to(torch.float64).reshape(-1, obs_dim)
         if mask is None:
-            flat = batch.reshape(-1, obs_dim)
-            self._fold(flat.shape[0], flat.mean(dim=0), flat.var(dim=0, unbiased=False))
-            return
-        weights = torch.broadcast_to(mask.to(torch.float64), batch.shape[:-1]).reshape(-1, 1)
-        flat = batch.reshape(-1, obs_dim)
+            weights = torch.ones(flat.shape[0], 1, dtype=torch.float64, device=flat.device)
+        else:
+            weights = torch.broadcast_to(mask.to(torch.float64), obs.shape[:-1]).reshape(-1, 1)
         batch_count = weights.sum()
         safe_count = batch_count.clamp(min=1.0)
         # zero weights must also silence non-finite rows (0 * inf is NaN)
         flat = torch.where(weights > 0, flat, torch.zeros_like(flat))
         batch_mean = (weights * flat).sum(dim=0) / safe_count
         batch_var = (weights * (flat - batch_mean).square()).sum(dim=0) / safe_count
+        if sum_over_ranks is not None:
+            # Chan et al.'s pairwise merge of the ranks' batches, through sums of count, count * mean and
+            # count * (var + mean^2) (in float64, where the second moment's cancellation costs nothing here)
+            sums = sum_over_ranks(torch.cat([batch_count.reshape(1), batch_count * batch_mean,
+                                             batch_count * (batch_var + batch_mean.square())]))  # fmt: skip
+            batch_count = sums[0]
+            safe_count = batch_count.clamp(min=1.0)
+            batch_mean = sums[1 : 1 + obs_dim] / safe_count
+            batch_var = (sums[1 + obs_dim :] / safe_count - batch_mean.square()).clamp(min=0.0)
         self._fold(batch_count, batch_mean, batch_var)
 
     def _fold(self, batch_count: torch.Tensor | int, batch_mean: torch.Tensor, batch_var: torch.Tensor) -> None:

@@ -13,6 +13,7 @@ comments below are that page's. One iteration is
 
 from __future__ import annotations
 
+import contextvars
 import warnings
 from collections import Counter
 from typing import Any, ClassVar, TypeVar
@@ -23,6 +24,7 @@ from gymnasium import spaces
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.buffers import RolloutBuffer
 from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.utils import FloatSchedule, LinearSchedule, get_device, polyak_update
@@ -37,6 +39,7 @@ from sb3_rpo.captured_critic import (
     minibatch_orders,
     step_unless_nonfinite,
 )
+from sb3_rpo.data_parallel import DataParallel, local_rank, merge_readouts
 from sb3_rpo.policies import (
     RPOPolicy,
     diagonal_gaussian_entropy,
@@ -49,6 +52,9 @@ from sb3_rpo.vec_env import SB3VecEnvAdapter, make_differentiable_vec_env
 from warp_envs.protocol import DifferentiableVectorEnv, missing_members
 
 SelfRPO = TypeVar("SelfRPO", bound="RPO")
+
+#: the ``process_group`` of the model :meth:`RPO.load` builds (SB3's ``load`` calls the constructor without it)
+_PROCESS_GROUP_OF_LOAD: contextvars.ContextVar[Any] = contextvars.ContextVar("process_group_of_load", default="auto")
 
 #: rpo.md's learning rate: linear from 5e-4 to 1e-5 over training
 RPO_LEARNING_RATE = LinearSchedule(5e-4, 1e-5, 1.0)
@@ -204,6 +210,14 @@ class RPO(OnPolicyAlgorithm):
         :class:`~sb3_rpo.readout.HostArray`. A skipped update is then warned about, and counted towards
         ``max_consecutive_nonfinite``, at the next window's end. ``False`` reads every check on the host where it is
         made, as SB3 does (the reference path; same results to float32 rounding)
+    :param process_group: data-parallel training over several processes (:mod:`sb3_rpo.data_parallel`): ``"auto"``
+        trains data-parallel when ``torchrun`` started this process with others (creating the default process group:
+        NCCL on a CUDA device, gloo otherwise) or when the default group is already initialised with several ranks;
+        ``None`` never; or the ``torch.distributed`` process group to train over. Each rank steps its own ``n_envs`` envs
+        on its own device (``cuda:LOCAL_RANK`` for a CUDA device without an index) with seed ``seed + rank``, starts
+        from rank 0's weights, and averages every gradient over the ranks; ``num_timesteps`` and the schedules count
+        the steps of all ranks; only rank 0 logs, saves (:meth:`save` does nothing elsewhere) and runs callbacks, and
+        a callback's stop takes effect at the end of the window, on every rank
     :param env_kwargs: keyword arguments of the env's constructor when ``env`` is an id
     :param stats_window_size: window size of the rollout logging (episodes)
     :param tensorboard_log: the log location for tensorboard (if None, no logging)
@@ -253,6 +267,7 @@ class RPO(OnPolicyAlgorithm):
         max_consecutive_nonfinite: int = 5,
         sync_free: bool = True,
         capture_critic_update: bool | None = None,
+        process_group: Any = "auto",
         env_kwargs: dict[str, Any] | None = None,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
@@ -270,6 +285,13 @@ class RPO(OnPolicyAlgorithm):
             raise ValueError(f"tau must be in (0, 1], got {tau}")
         self.env_kwargs = env_kwargs or {}
         device = self._resolve_device(env, device)
+        if isinstance(process_group, str) and process_group == "auto":
+            process_group = _PROCESS_GROUP_OF_LOAD.get()
+        self._data_parallel = DataParallel.join(process_group, device)
+        if self._data_parallel is not None and device.type == "cuda" and device.index is None:
+            device = torch.device("cuda", local_rank())
+            torch.cuda.set_device(device)
+            self._data_parallel.device = device
         env = self._as_differentiable_vec_env(env, n_envs=n_envs, device=device, env_kwargs=self.env_kwargs)
         super().__init__(
             policy,
@@ -332,6 +354,7 @@ class RPO(OnPolicyAlgorithm):
         self._rollout_stats: dict[str, float] = {}
         self._window_usable: torch.Tensor | None = None
         self._device_values = DeviceReadout()
+        self._ranks_go_on = True
         if _init_setup_model:
             self._setup_model()
 
@@ -360,6 +383,16 @@ class RPO(OnPolicyAlgorithm):
     def estimates_entropy(self) -> bool:
         """Whether each window records ``-log pi(a|s)`` of its actions (for the soft return or the temperature)."""
         return self.entropy_in_return or self.tunes_entropy
+
+    @property
+    def world_size(self) -> int:
+        """How many processes train this model together (1 without data parallelism)."""
+        return 1 if self._data_parallel is None else self._data_parallel.world_size
+
+    @property
+    def is_main_process(self) -> bool:
+        """Whether this process logs, saves and runs the callbacks (rank 0, or the only process)."""
+        return self._data_parallel is None or self._data_parallel.is_main
 
     def entropy_coefficient(self) -> torch.Tensor | float:
         """The current temperature ``alpha``: a detached 0-d tensor when tuned (read without a host sync), else the float."""
@@ -448,9 +481,14 @@ class RPO(OnPolicyAlgorithm):
         custom_objects: dict[str, Any] | None = None,
         print_system_info: bool = False,
         force_reset: bool = True,
+        process_group: Any = "auto",
         **kwargs: Any,
     ) -> SelfRPO:
-        """Load a model; ``env`` may be an id (built with the saved ``n_envs``), a vector env or its adapter."""
+        """Load a model; ``env`` may be an id (built with the saved ``n_envs``), a vector env or its adapter.
+
+        :param process_group: as the constructor's: under ``torchrun`` the loaded model trains data-parallel, so that every
+            rank must load it; ``None`` loads it into this process alone (e.g. to evaluate it on rank 0)
+        """
         if isinstance(env, str):
             from stable_baselines3.common.save_util import load_from_zip_file
 
@@ -461,15 +499,19 @@ class RPO(OnPolicyAlgorithm):
             )
         elif env is not None and not isinstance(env, (SB3VecEnvAdapter, VecEnv)) and device == "auto":
             device = getattr(env, "device", device)
-        return super().load(
-            path,
-            env=env,
-            device=device,
-            custom_objects=custom_objects,
-            print_system_info=print_system_info,
-            force_reset=force_reset,
-            **kwargs,
-        )
+        token = _PROCESS_GROUP_OF_LOAD.set(process_group)
+        try:
+            return super().load(
+                path,
+                env=env,
+                device=device,
+                custom_objects=custom_objects,
+                print_system_info=print_system_info,
+                force_reset=force_reset,
+                **kwargs,
+            )
+        finally:
+            _PROCESS_GROUP_OF_LOAD.reset(token)
 
     @property
     def torch_env(self) -> DifferentiableVectorEnv:
@@ -518,8 +560,26 @@ class RPO(OnPolicyAlgorithm):
         on_cuda = self.device.type == "cuda" and self.sync_free
         if self.capture_critic_update and not on_cuda:
             raise ValueError("capture_critic_update=True needs a CUDA device and sync_free=True")
-        capture = on_cuda if self.capture_critic_update is None else self.capture_critic_update
+        data_parallel = self._data_parallel
+        if self.capture_critic_update and data_parallel is not None:
+            raise ValueError("capture_critic_update=True is not available with data parallelism (process_group)")
+        capture = on_cuda and data_parallel is None if self.capture_critic_update is None else self.capture_critic_update
         self._captured_critic = CapturedCriticUpdate(self) if capture else None
+        if data_parallel is not None:
+            # every rank starts from rank 0's weights, target critics, observation statistics and temperature
+            tensors = [*self.policy.parameters(), *self.policy.buffers()]
+            data_parallel.broadcast_from_main(tensors if self.log_ent_coef is None else [*tensors, self.log_ent_coef])
+
+    def set_random_seed(self, seed: int | None = None) -> None:
+        """Seed the random generators and the env; rank ``r`` of a data-parallel run takes ``seed + r``."""
+        if seed is not None and self._data_parallel is not None:
+            seed += self._data_parallel.rank
+        super().set_random_seed(seed)
+
+    def save(self, path: Any, exclude: Any = None, include: Any = None) -> None:
+        """Save the model (SB3's ``save``); under data parallelism only rank 0 writes (the ranks' weights are the same)."""
+        if self.is_main_process:
+            super().save(path, exclude=exclude, include=include)
 
     def set_parameters(
         self,
@@ -553,6 +613,8 @@ class RPO(OnPolicyAlgorithm):
             "_window_usable",
             "_device_values",
             "_captured_critic",
+            "_data_parallel",
+            "_ranks_go_on",
         ]
 
     def _setup_learn(
@@ -566,6 +628,9 @@ class RPO(OnPolicyAlgorithm):
         resets = reset_num_timesteps or self._last_obs is None or self._last_obs_tensor is None
         if resets:
             self._last_obs = None
+        if not self.is_main_process:
+            # rank 0 logs for all ranks; the others write nothing (no folders, no tensorboard runs)
+            self.set_logger(Logger(folder=None, output_formats=[]))
         total_timesteps, callback = super()._setup_learn(
             total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar
         )
@@ -639,16 +704,19 @@ class RPO(OnPolicyAlgorithm):
         episodes: list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]] = []
         # the window's temperature, also the one its policy epochs use: the tuned one moves after them (train())
         alpha = self.entropy_coefficient()
+        # Under data parallelism a callback's stop waits for the window's end, where the ranks agree on it: a rank that
+        # left the window early would leave the others waiting in a collective.
+        callbacks_go_on = True
         with torch.enable_grad():
             for step in range(n_rollout_steps):
                 normalized_obs = policy.normalize(obs.to(torch.float32))
                 mean, std = policy.distribution(normalized_obs)
                 # reparameterised sample u = mu + sigma * eps, kept in the graph
-                u = mean + std * torch.randn_like(mean)
+                u = mean + std * self.exploration_noise(mean)
                 action = policy.squash(u).to(env_dtype)
                 next_obs, reward, terminated, truncated, info = self._step_env(torch_env, action, obs, step)
                 done = terminated | truncated
-                self.num_timesteps += torch_env.num_envs
+                self.num_timesteps += torch_env.num_envs * self.world_size
                 reward = reward.to(torch.float32)
                 if self.estimates_entropy:
                     entropy = squashed_gaussian_entropy_estimate(u, mean, std, policy.log_action_scale)
@@ -675,12 +743,15 @@ class RPO(OnPolicyAlgorithm):
                 # SB3 hands callbacks numpy dones; read from the device only if a callback looks at them.
                 dones = HostArray(done) if self.sync_free else done.cpu().numpy()
                 callback.update_locals(locals())
-                if not callback.on_step():
-                    # Stopped inside the window: the next learn() goes on from where the env is now, with the
-                    # episodes that ended so far counted; no update from a partial window.
-                    self._add_window_checks(rollout_buffer.actions[: step + 1], raw_obs)
-                    self._end_window(torch_env, next_obs, dones, episodes, callback, locals())
-                    return False
+                if callbacks_go_on and not callback.on_step():
+                    if self._data_parallel is not None:
+                        callbacks_go_on = False
+                    else:
+                        # Stopped inside the window: the next learn() goes on from where the env is now, with the
+                        # episodes that ended so far counted; no update from a partial window.
+                        self._add_window_checks(rollout_buffer.actions[: step + 1], raw_obs)
+                        self._end_window(torch_env, next_obs, dones, episodes, callback, locals())
+                        return False
                 obs = next_obs
 
             # Step 2: window return with the target critic's bootstrap at every episode or window end.
@@ -699,9 +770,18 @@ class RPO(OnPolicyAlgorithm):
             rollout_buffer.values.copy_(policy.values(rollout_buffer.observations).mean(dim=0))
         rollout_buffer.compute_td_lambda_returns()
         self._exclude_unusable_envs(rollout_buffer, returns.detach(), torch.stack(raw_obs), unusable)
+        if self._data_parallel is not None:
+            self._device_values.add("check/callbacks_go_on", torch.tensor(callbacks_go_on))
         self._end_window(torch_env, obs, dones, episodes, callback, locals())
+        if not self._ranks_go_on:
+            return False  # a callback of some rank stopped training: no update from this window on any rank
         callback.on_rollout_end()
         return True
+
+    def exploration_noise(self, mean: torch.Tensor) -> torch.Tensor:
+        """The standard normal noise ``eps`` of the window's samples ``u = mu + sigma * eps`` (one draw per step, of
+        ``mean``'s shape, from torch's generator of ``mean``'s device)."""
+        return torch.randn_like(mean)
 
     def _exclude_unusable_envs(
         self, rollout_buffer: DifferentiableRolloutBuffer, returns: torch.Tensor, raw: torch.Tensor, unusable: torch.Tensor
@@ -727,7 +807,9 @@ class RPO(OnPolicyAlgorithm):
         outlier_envs, max_over_median = self._dR_du_outliers(rollout_buffer.dR_du, finite_envs)
         usable = finite_envs & ~outlier_envs
         rollout_buffer.exclude_envs(~usable)
-        self._window_usable = usable.any()
+        data_parallel = self._data_parallel
+        # whether any env of any rank can be learnt from: the ranks skip or take their updates together
+        self._window_usable = usable.any() if data_parallel is None else data_parallel.any(usable.any())
         valid = rollout_buffer.valid
         n_valid = valid.sum()
         nan = torch.full_like(n_valid, float("nan"))
@@ -737,12 +819,14 @@ class RPO(OnPolicyAlgorithm):
         values.add("train/grad_norm_dR_du", torch.where(n_valid > 0, grad_norm, nan))
         values.add("train/dR_du_max_over_median", max_over_median)
         window_return = torch.where(usable, returns, torch.zeros_like(returns)).sum() / usable.sum().clamp(min=1)
-        values.add("train/window_return", torch.where(self._window_usable, window_return, nan))
+        values.add("train/window_return", torch.where(usable.any(), window_return, nan))
         values.add("train/excluded_envs", (~usable).sum())
         values.add("train/excluded_envs_dR_du_outlier", outlier_envs.sum())
         # Frozen during the rollout, updated after it (rpo.md step 1), from the usable windows only: one blown-up env's
         # observations would otherwise inflate the running variance for the rest of training.
-        self.policy.obs_normalizer.update(raw, mask=usable)
+        self.policy.obs_normalizer.update(
+            raw, mask=usable, sum_over_ranks=None if data_parallel is None else data_parallel.sum
+        )
 
     def _add_window_checks(self, actions: torch.Tensor, raw_obs: torch.Tensor | list[torch.Tensor]) -> None:
         """Whether the window's actions and the observations they came from were finite, for the readout to check
@@ -808,12 +892,17 @@ class RPO(OnPolicyAlgorithm):
         many skipped updates in a row (:class:`NonFiniteTrainingError`).
         """
         values = self._device_values.read()
-        if "episodes/ended" in values:
-            assert self.ep_info_buffer is not None
-            returns, lengths = values["episodes/returns"], values["episodes/lengths"]
-            for step, env_index in zip(*np.nonzero(values["episodes/ended"]), strict=True):
-                self.ep_info_buffer.append({"r": float(returns[step, env_index]), "l": int(lengths[step, env_index])})
-                self._episode_num += 1
+        readouts = [values] if self._data_parallel is None else self._data_parallel.gather(values)
+        if len(readouts) > 1:
+            values = merge_readouts(readouts)
+        for readout in readouts:  # every rank's episodes, in rank order
+            if "episodes/ended" in readout:
+                assert self.ep_info_buffer is not None
+                returns, lengths = readout["episodes/returns"], readout["episodes/lengths"]
+                for step, env_index in zip(*np.nonzero(readout["episodes/ended"]), strict=True):
+                    self.ep_info_buffer.append({"r": float(returns[step, env_index]), "l": int(lengths[step, env_index])})
+                    self._episode_num += 1
+        self._ranks_go_on = bool(values.get("check/callbacks_go_on", True))
         if "check/actions_finite" in values and not values["check/actions_finite"]:
             if not values["check/observations_finite"]:
                 raise NonFiniteTrainingError(
@@ -826,9 +915,10 @@ class RPO(OnPolicyAlgorithm):
                 self.logger.record(key, float(value))
                 self._rollout_stats[key.removeprefix("train/")] = float(value)
         excluded = int(values.get("train/excluded_envs", 0))
-        if 0 < excluded < self.n_envs:
+        n_envs = self.n_envs * self.world_size
+        if 0 < excluded < n_envs and self.is_main_process:
             warnings.warn(
-                f"{type(self).__name__}: {excluded} of {self.n_envs} envs had non-finite values or an outlying |dR/du| in "
+                f"{type(self).__name__}: {excluded} of {n_envs} envs had non-finite values or an outlying |dR/du| in "
                 "this window and were left out of its updates (train/excluded_envs, train/excluded_envs_dR_du_outlier)",
                 RuntimeWarning,
                 stacklevel=3,
@@ -962,9 +1052,14 @@ class RPO(OnPolicyAlgorithm):
         buffer = self.rollout_buffer
         stats: dict[str, torch.Tensor] = {}
         dR_du_scale: torch.Tensor | float = 1.0
+        data_parallel = self._data_parallel
         if self.dR_du_normalization == "rms":
-            count = (buffer.valid.sum() * buffer.action_dim).clamp(min=1.0)
-            rms = torch.sqrt((buffer.dR_du.square().sum(dim=-1) * buffer.valid).sum() / count)
+            square_sum_and_count = torch.stack(
+                [(buffer.dR_du.square().sum(dim=-1) * buffer.valid).sum(), buffer.valid.sum() * buffer.action_dim]
+            )
+            if data_parallel is not None:
+                square_sum_and_count = data_parallel.sum(square_sum_and_count)  # the RMS over every rank's samples
+            rms = torch.sqrt(square_sum_and_count[0] / square_sum_and_count[1].clamp(min=1.0))
             dR_du_scale = 1.0 / rms.clamp(min=1e-8)
             stats["dR_du_rms"] = rms
         kl_stopped = torch.zeros((), dtype=torch.bool, device=self.device)
@@ -972,17 +1067,22 @@ class RPO(OnPolicyAlgorithm):
         for _ in range(self.n_epochs):
             for samples in buffer.policy_batches(self.batch_size):
                 loss, diagnostics = self.actor_loss(samples, ratio_bounds, dR_du_scale)
+                n_valid = samples.valid.sum()
                 if self.target_kl is not None:
-                    kl_stopped = kl_stopped | (diagnostics["kl"] > 1.5 * self.target_kl)
+                    kl = (
+                        diagnostics["kl"] if data_parallel is None else data_parallel.weighted_mean(diagnostics["kl"], n_valid)
+                    )
+                    kl_stopped = kl_stopped | (kl > 1.5 * self.target_kl)
                     if not self._skips_on_device(optimizer) and bool(kl_stopped):
                         break
                 # Over the valid samples only: the placeholders of excluded envs carry no ratio.
                 valid = samples.valid > 0
-                n_valid = valid.sum()
                 rho_max = torch.maximum(rho_max, torch.where(valid, diagnostics["ratio"], zero).max())
                 inside_sum = inside_sum + torch.where(n_valid > 0, diagnostics["inside"].sum() / n_valid.clamp(min=1), zero)
                 n_inside = n_inside + (n_valid > 0)
-                applied = self._optimizer_step(optimizer, loss, actor_params, "actor", skipped, allowed=~kl_stopped)
+                applied = self._optimizer_step(
+                    optimizer, loss, actor_params, "actor", skipped, allowed=~kl_stopped, weight=n_valid
+                )
                 loss_sum = loss_sum + torch.where(applied, loss.detach(), zero)
                 n_applied = n_applied + applied
             else:
@@ -1007,6 +1107,8 @@ class RPO(OnPolicyAlgorithm):
             return {}
         buffer = self.rollout_buffer
         estimate = masked_mean(buffer.entropy_estimates.reshape(-1), buffer.valid.reshape(-1))
+        if self._data_parallel is not None:
+            estimate = self._data_parallel.weighted_mean(estimate, buffer.valid.sum())  # over every rank's samples
         # the temperature the window and its policy epochs used, before this step moves it
         stats = {"ent_coef": torch.as_tensor(self.entropy_coefficient(), device=self.device), "entropy_estimate": estimate}
         optimizer = self.ent_coef_optimizer
@@ -1014,7 +1116,10 @@ class RPO(OnPolicyAlgorithm):
             return stats
         assert self.log_ent_coef is not None
         loss = self.log_ent_coef * (estimate - self.target_entropy).detach()
-        self._optimizer_step(optimizer, loss, [self.log_ent_coef], "ent_coef", skipped)
+        # the same loss on every rank (the estimate is already the ranks' mean): weighted alike
+        self._optimizer_step(
+            optimizer, loss, [self.log_ent_coef], "ent_coef", skipped, weight=torch.ones((), device=self.device)
+        )
         return {**stats, "ent_coef_loss": loss.detach()}
 
     def _train_critic(self, skipped: dict[str, torch.Tensor | int]) -> dict[str, torch.Tensor]:
@@ -1040,7 +1145,9 @@ class RPO(OnPolicyAlgorithm):
             for samples in self.rollout_buffer.critic_batches(self.n_critic_minibatches):
                 values = policy.values(samples.observations)
                 critic_loss = masked_mean((values - samples.returns).square(), samples.valid).sum()
-                applied = self._optimizer_step(optimizer, critic_loss, critic_params, "critic", skipped)
+                applied = self._optimizer_step(
+                    optimizer, critic_loss, critic_params, "critic", skipped, weight=samples.valid.sum()
+                )
                 loss_sum = loss_sum + torch.where(applied, critic_loss.detach(), zero)
                 n_applied = n_applied + applied
         polyak_update(policy.critics.parameters(), policy.target_critics.parameters(), self.tau)
@@ -1072,20 +1179,27 @@ class RPO(OnPolicyAlgorithm):
         name: str,
         skipped: dict[str, torch.Tensor | int],
         allowed: torch.Tensor | None = None,
+        weight: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """Backward, clip and step, unless the loss or the gradient is non-finite (or no env's window is usable):
         then skip and count. A step not ``allowed`` (``target_kl``'s stop) is skipped without being counted.
 
         On the device when the optimizer can skip a step there (its ``found_inf``, as ``torch.amp.GradScaler`` uses
-        it): nothing is read on the host. Otherwise the checks are read on the host first.
+        it): nothing is read on the host. Otherwise the checks are read on the host first. Under data parallelism the
+        gradient and the loss are first averaged over the ranks, each weighted by its ``weight``, so that every rank
+        decides on the same numbers.
 
+        :param weight: this rank's number of valid samples in ``loss``'s masked mean (data parallelism)
         :return: whether the step was applied (a bool tensor)
         """
+        data_parallel = self._data_parallel
+        if data_parallel is not None and weight is None:
+            raise ValueError("a data-parallel optimizer step needs the rank's weight (its number of valid samples)")
         if self._skips_on_device(optimizer):
             gate = self._window_usable if allowed is None else self._window_usable & allowed
             found_inf = torch.empty((), device=self.device)
             applied, loss_finite, gradient_finite = step_unless_nonfinite(
-                optimizer, loss, params, self.max_grad_norm, gate, found_inf
+                optimizer, loss, params, self.max_grad_norm, gate, found_inf, data_parallel=data_parallel, weight=weight
             )
             skipped[f"{name} loss"] = skipped.get(f"{name} loss", 0) + (~loss_finite & self._window_usable)
             skipped[f"{name} gradient"] = skipped.get(f"{name} gradient", 0) + (
@@ -1094,10 +1208,16 @@ class RPO(OnPolicyAlgorithm):
             return applied
         optimizer.zero_grad(set_to_none=True)
         applied = False
+        if data_parallel is not None:
+            loss.backward()
+            assert weight is not None
+            loss = data_parallel.average_gradients(params, loss, weight)
+        elif bool(torch.isfinite(loss)):
+            loss.backward()
         if not bool(torch.isfinite(loss)):
+            optimizer.zero_grad(set_to_none=True)
             skipped[f"{name} loss"] = skipped.get(f"{name} loss", 0) + 1
         else:
-            loss.backward()
             grad_norm = torch.nn.utils.clip_grad_norm_(params, self.max_grad_norm)
             if not bool(torch.isfinite(grad_norm)):
                 optimizer.zero_grad(set_to_none=True)
@@ -1114,9 +1234,10 @@ class RPO(OnPolicyAlgorithm):
             return
         self._consecutive_nonfinite += 1
         reasons = ", ".join(f"{reason} x{count}" for reason, count in skipped.items())
-        warnings.warn(
-            f"{type(self).__name__}: skipped updates with non-finite values ({reasons})", RuntimeWarning, stacklevel=4
-        )
+        if self.is_main_process:
+            warnings.warn(
+                f"{type(self).__name__}: skipped updates with non-finite values ({reasons})", RuntimeWarning, stacklevel=4
+            )
         if self._consecutive_nonfinite >= self.max_consecutive_nonfinite:
             raise NonFiniteTrainingError(
                 f"{type(self).__name__}: {self._consecutive_nonfinite} iterations in a row had non-finite values ({reasons}). "
@@ -1134,6 +1255,10 @@ class RPO(OnPolicyAlgorithm):
         reset_num_timesteps: bool = True,
         progress_bar: bool = False,
     ) -> SelfRPO:
+        """SB3's ``learn``; under data parallelism ``total_timesteps`` counts the steps of all ranks, and the callbacks and
+        the progress bar run on rank 0 only (its stops reach the other ranks at the end of the window)."""
+        if not self.is_main_process:
+            callback, progress_bar = None, False
         super().learn(
             total_timesteps=total_timesteps,
             callback=callback,

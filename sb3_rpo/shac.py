@@ -43,6 +43,8 @@ class SHAC(RPO):
     :param max_consecutive_nonfinite: iterations in a row with non-finite values before raising
     :param sync_free: keep the rollout and the update free of host synchronisation (see :class:`~sb3_rpo.rpo.RPO`)
     :param capture_critic_update: replay the critic phase as one CUDA graph (see :class:`~sb3_rpo.rpo.RPO`)
+    :param process_group: data-parallel training over several processes: ``"auto"`` under ``torchrun``, ``None`` or a
+        ``torch.distributed`` process group (see :class:`~sb3_rpo.rpo.RPO`)
     :param env_kwargs: keyword arguments of the env's constructor when ``env`` is an id
     :param stats_window_size: window size of the rollout logging (episodes)
     :param tensorboard_log: the log location for tensorboard
@@ -73,6 +75,7 @@ class SHAC(RPO):
         max_consecutive_nonfinite: int = 5,
         sync_free: bool = True,
         capture_critic_update: bool | None = None,
+        process_group: Any = "auto",
         env_kwargs: dict[str, Any] | None = None,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
@@ -107,6 +110,7 @@ class SHAC(RPO):
             max_consecutive_nonfinite=max_consecutive_nonfinite,
             sync_free=sync_free,
             capture_critic_update=capture_critic_update,
+            process_group=process_group,
             env_kwargs=env_kwargs,
             stats_window_size=stats_window_size,
             tensorboard_log=tensorboard_log,

@@ -37,7 +37,6 @@ import random
 import runpy
 import socket
 import sys
-import sysconfig
 import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
@@ -67,6 +66,7 @@ except ImportError as error:  # pragma: no cover - depends on the installation
     raise ImportError(f"sb3_rpo.zoo needs the zoo extra ({error}): pip install 'sb3-rpo[zoo]'") from error
 
 import warp_envs
+from sb3_rpo.hyperparams import hyperparams_dir
 from sb3_rpo.rpo import RPO, NonFiniteTrainingError
 from sb3_rpo.sapo import SAPO
 from sb3_rpo.shac import SHAC
@@ -95,9 +95,6 @@ DIFFERENTIABLE_ALGOS = frozenset(ZOO_ALGOS)
 #: hyperparameters that may be a schedule string ``lin_<initial value>``, besides rl-zoo3's own
 SCHEDULE_KEYS = ("critic_learning_rate", "clip_range_low", "clip_range_high")
 
-#: name of the data-files folder of an installed wheel (``<prefix>/share/sb3-rpo/hyperparams``)
-_DATA_FOLDER = ("share", "sb3-rpo", "hyperparams")
-
 COMMANDS = ("train", "enjoy", "record_video")
 #: rl-zoo3's plot scripts, passed through (with ``--save FILE``)
 PLOT_COMMANDS = ("plot_train", "all_plots", "plot_from_file")
@@ -116,28 +113,6 @@ def register() -> None:
         ALGOS[name] = algo
         HYPERPARAMS_SAMPLER[name] = sampler
         HYPERPARAMS_CONVERTER[name] = converter
-
-
-def hyperparams_dir() -> Path:
-    """The folder of this package's YAML files: ``hyperparams/`` of the checkout, else that of the installed wheel.
-
-    :raises FileNotFoundError: if neither is there
-    """
-    checkout = Path(__file__).resolve().parent.parent
-    if (checkout / "pyproject.toml").is_file() and (checkout / "hyperparams").is_dir():
-        return checkout / "hyperparams"
-    # A wheel installs hyperparams/*.yml as data files, under the install scheme's data path.
-    with contextlib.suppress(importlib.metadata.PackageNotFoundError):
-        for file in importlib.metadata.distribution("sb3-rpo").files or ():
-            if tuple(file.parts[-4:-1]) == _DATA_FOLDER:
-                return Path(str(file.locate())).resolve().parent
-    data = Path(sysconfig.get_path("data")).joinpath(*_DATA_FOLDER)
-    if data.is_dir():
-        return data
-    raise FileNotFoundError(
-        f"sb3-rpo's hyperparams/ folder is neither in the checkout ({checkout}) nor installed under {data}: "
-        "reinstall the package, or pass --conf-file"
-    )
 
 
 def default_conf_file(algo: str) -> str | None:
