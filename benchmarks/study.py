@@ -16,8 +16,8 @@ with its ``hyperparams/<algo>.yml`` entry and optional ``--set`` overrides):
   threshold by two criteria, and the ratios SHAC/RPO, SAPO/RPO and PPO/RPO of the median steps ("RPO needs X times
   fewer env steps than ...") with bootstrap intervals.
 - ``stability``: on ``WarpCartPoleSwingUp-v0`` (seeds 0-9) and ``WarpHopper-v0`` (seeds 0-4), the shipped RPO against
-  ``shac_reuse`` (SHAC's gradient reused for 5 epochs with neither the KL penalty nor the ratio clip) and ``rpo_rms``
-  (dR/du divided by its RMS per window). Besides the above: per update (SB3's ``progress.csv``) ``train/kl``,
+  ``shac_reuse`` (SHAC's gradient reused for 5 epochs with neither the KL penalty nor the ratio clip), ``rpo_rms``
+  (dR/du divided by its RMS per window) and ``rpo_adaptive_kl`` (PPO's adaptive KL coefficient, target 0.05). Besides the above: per update (SB3's ``progress.csv``) ``train/kl``,
   ``train/rho_max``, ``train/effective_sample_fraction`` and ``train/grad_norm_dR_du``, their median and maximum (for
   the share in clip: minimum) over a run's updates and a plot of each against env steps, and whether any run blows up
   (:data:`KL_LIMIT`, :data:`RHO_LIMIT`, a skipped non-finite update or a ``NonFiniteTrainingError``).
@@ -180,9 +180,10 @@ FIGURES: dict[str, Figure] = {
     "hopper": Figure(
         "RPO against SHAC, SAPO and PPO on WarpHopper-v0 at 400k env steps (the proximal study's protocol and runs)",
         envs={"WarpHopper-v0": tuple(range(4))},
+        # the shipped RPO first (the ratios' baseline): the robots' entries divide dR/du by its RMS
         variants=(
-            RPO_RAW,
             RPO_RMS,
+            RPO_RAW,
             SHAC_SHIPPED,
             SAPO_SHIPPED,
             PPO_SHIPPED,
@@ -200,6 +201,12 @@ FIGURES: dict[str, Figure] = {
                 "5 epochs, no KL penalty, no ratio clip, dR/du as it is",
             ),
             RPO_RMS,
+            Variant(
+                "rpo_adaptive_kl",
+                "rpo",
+                {"dR_du_normalization": None, "adaptive_kl_target": 0.05},
+                "dR/du as it is, PPO's adaptive KL coefficient aiming at KL 0.05 (kl_coef starts at the entry's)",
+            ),
         ),
         diagnostics=True,
     ),

@@ -161,7 +161,12 @@ class RPO(OnPolicyAlgorithm):
     :param clip_range_low: ``c_low``: samples with ratio below ``1 - c_low`` are masked out; float, schedule or
         None (no mask)
     :param clip_range_high: ``c_high``: samples with ratio above ``1 + c_high`` are masked out; float, schedule or None
-    :param kl_coef: weight ``lambda_kl`` of the closed-form KL(pi_old || pi_theta) penalty
+    :param kl_coef: weight ``lambda_kl`` of the closed-form KL(pi_old || pi_theta) penalty (the starting value when
+        ``adaptive_kl_target`` is set)
+    :param adaptive_kl_target: PPO's adaptive KL penalty (Schulman et al. 2017, section 4) instead of a fixed ``kl_coef``:
+        after each iteration's epochs, with ``d`` the KL(pi_old || pi_theta) over the window's samples, ``kl_coef`` is
+        doubled where ``d > 1.5 * target`` and halved where ``d < target / 1.5`` (kept within [1e-4, 1e3]), on the
+        device. ``train/kl_coef`` logs the value the epochs used; ``None`` keeps ``kl_coef`` fixed
     :param dR_du_normalization: ``None`` uses the window's ``dR/du`` as it is; ``"rms"`` divides it by its root mean
         square over the window's valid samples before the epochs, as PPO normalises advantages: the surrogate's gradient
         then has the same scale on every env (it grows with ``|dR/du|``, ~70 on Hopper, while the KL term's does not),
@@ -251,6 +256,7 @@ class RPO(OnPolicyAlgorithm):
         clip_range_low: float | Schedule | None = 0.8,
         clip_range_high: float | Schedule | None = 1.0,
         kl_coef: float = 0.2,
+        adaptive_kl_target: float | None = None,
         dR_du_normalization: str | None = None,
         target_kl: float | None = None,
         ent_coef: float | str = 1e-3,
@@ -321,6 +327,12 @@ class RPO(OnPolicyAlgorithm):
         self.clip_range_low = clip_range_low
         self.clip_range_high = clip_range_high
         self.kl_coef = kl_coef
+        if adaptive_kl_target is not None and not adaptive_kl_target > 0:
+            raise ValueError(f"adaptive_kl_target must be positive or None, got {adaptive_kl_target}")
+        if adaptive_kl_target is not None and not kl_coef > 0:
+            raise ValueError(f"an adaptive KL penalty needs a positive starting kl_coef, got {kl_coef}")
+        self.adaptive_kl_target = adaptive_kl_target
+        self._kl_coef_value: torch.Tensor | None = None
         if dR_du_normalization not in (None, "rms"):
             raise ValueError(f"dR_du_normalization must be None or 'rms', got {dR_du_normalization!r}")
         if target_kl is not None and not target_kl > 0:
@@ -393,6 +405,10 @@ class RPO(OnPolicyAlgorithm):
     def is_main_process(self) -> bool:
         """Whether this process logs, saves and runs the callbacks (rank 0, or the only process)."""
         return self._data_parallel is None or self._data_parallel.is_main
+
+    def kl_coefficient(self) -> torch.Tensor | float:
+        """The current ``kl_coef``: a 0-d device tensor when adaptive (read without a host sync), else the float."""
+        return self.kl_coef if self._kl_coef_value is None else self._kl_coef_value
 
     def entropy_coefficient(self) -> torch.Tensor | float:
         """The current temperature ``alpha``: a detached 0-d tensor when tuned (read without a host sync), else the float."""
@@ -549,6 +565,8 @@ class RPO(OnPolicyAlgorithm):
         self.rollout_buffer = DifferentiableRolloutBuffer(
             self.n_steps, self.n_envs, obs_dim, action_dim, self.device, gamma=self.gamma, gae_lambda=self.gae_lambda
         )
+        if self.adaptive_kl_target is not None:
+            self._kl_coef_value = torch.tensor(float(self.kl_coef), device=self.device)
         if self.target_entropy == "auto":
             self.target_entropy = -0.5 * action_dim
         self.target_entropy = float(self.target_entropy)
@@ -615,6 +633,7 @@ class RPO(OnPolicyAlgorithm):
             "_captured_critic",
             "_data_parallel",
             "_ranks_go_on",
+            "_kl_coef_value",
         ]
 
     def _setup_learn(
@@ -903,6 +922,8 @@ class RPO(OnPolicyAlgorithm):
                     self.ep_info_buffer.append({"r": float(returns[step, env_index]), "l": int(lengths[step, env_index])})
                     self._episode_num += 1
         self._ranks_go_on = bool(values.get("check/callbacks_go_on", True))
+        if "state/kl_coef" in values:
+            self.kl_coef = float(values["state/kl_coef"])
         if "check/actions_finite" in values and not values["check/actions_finite"]:
             if not values["check/observations_finite"]:
                 raise NonFiniteTrainingError(
@@ -990,18 +1011,19 @@ class RPO(OnPolicyAlgorithm):
         kl = masked_mean(diagonal_gaussian_kl(samples.old_mean, samples.old_std, mean, std), samples.valid)
         entropy = masked_mean(diagonal_gaussian_entropy(std), samples.valid)
         alpha = self.entropy_coefficient()
+        kl_coef = self.kl_coefficient()
         if self.entropy_in_return:
             # d/dtheta of alpha * gamma^(t - t0) * (-log pi(u|s)) at fixed u and noise: only log sigma_theta(s) is left
             direct = masked_mean(samples.discounts * torch.log(std).sum(dim=-1), samples.valid)
-            loss = surrogate + self.kl_coef * kl - alpha * dR_du_scale * direct
+            loss = surrogate + kl_coef * kl - alpha * dR_du_scale * direct
         elif self.tunes_entropy:
             # A tuned temperature weighs what it is tuned on, the squashed policy's entropy: the pre-tanh Gaussian's grows
             # without bound as sigma does, while the squashed one falls once tanh saturates, so that the temperature
             # would keep rising to push an entropy its target cannot see (CartPole diverged that way).
             squashed = squashed_gaussian_entropy_estimate(u_regenerated, mean, std, self.policy.log_action_scale)
-            loss = surrogate + self.kl_coef * kl - alpha * masked_mean(squashed, samples.valid)
+            loss = surrogate + kl_coef * kl - alpha * masked_mean(squashed, samples.valid)
         else:
-            loss = surrogate + self.kl_coef * kl - alpha * entropy
+            loss = surrogate + kl_coef * kl - alpha * entropy
         return loss, {"ratio": ratio.detach(), "inside": inside, "kl": kl.detach(), "entropy": entropy.detach()}
 
     def train(self) -> None:
@@ -1025,6 +1047,9 @@ class RPO(OnPolicyAlgorithm):
             stats["entropy"] = masked_mean(diagonal_gaussian_entropy(std), samples.valid)
             stats["std"] = std.mean()
             stats["explained_variance"] = masked_explained_variance(buffer.values, buffer.returns, buffer.valid)
+            if self._kl_coef_value is not None:
+                stats["kl_coef"] = self._kl_coef_value.clone()
+                self._adapt_kl_coef(stats["kl"], samples.valid.sum())
         values = self._device_values
         for key, value in stats.items():
             values.add(f"train/{key}", torch.as_tensor(value, device=self.device))
@@ -1038,6 +1063,20 @@ class RPO(OnPolicyAlgorithm):
             self.logger.record("train/clip_range_high", self.clip_range_high_schedule(self._current_progress_remaining))
         if not self.sync_free:
             self._read_device_values()
+
+    def _adapt_kl_coef(self, kl: torch.Tensor, n_valid: torch.Tensor) -> None:
+        """PPO's adaptive penalty: double ``kl_coef`` above ``1.5 * adaptive_kl_target``, halve it below a 1.5th of it
+        (kept as it is after a window with nothing to learn from). The new value reaches ``self.kl_coef`` (saved with
+        the model) through the readout."""
+        assert self._kl_coef_value is not None and self.adaptive_kl_target is not None
+        if self._data_parallel is not None:
+            kl = self._data_parallel.weighted_mean(kl, n_valid)  # every rank adapts on the same KL
+        target = self.adaptive_kl_target
+        one = torch.ones_like(kl)
+        factor = torch.where(kl > 1.5 * target, 2.0 * one, torch.where(kl < target / 1.5, 0.5 * one, one))
+        factor = torch.where(torch.isfinite(kl) & self._window_usable, factor, one)
+        self._kl_coef_value.mul_(factor).clamp_(1e-4, 1e3)
+        self._device_values.add("state/kl_coef", self._kl_coef_value)
 
     def _train_actor(self, skipped: dict[str, torch.Tensor | int]) -> dict[str, torch.Tensor]:
         """The ``n_epochs`` policy epochs; returns the mean loss, ``rho_max`` and the share of samples inside the clip."""

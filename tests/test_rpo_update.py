@@ -255,3 +255,29 @@ def test_twin_critics_are_trained_and_combined(reduction):
     model.learn(8 * 4 * 2, reset_num_timesteps=False)
     after = [torch.cat([p.flatten() for p in critic.parameters()]) for critic in model.policy.critics]
     assert all(not torch.equal(b, a) for b, a in zip(before, after, strict=True))
+
+
+@pytest.mark.parametrize("sync_free", [True, False])
+@pytest.mark.parametrize(("target", "factor"), [(1e-9, 2.0), (1e3, 0.5)])
+def test_adaptive_kl_coefficient_doubles_above_and_halves_below_its_target(tmp_path, sync_free, target, factor):
+    """PPO's adaptive penalty: the KL after the epochs is far above a tiny target (doubled every iteration) and far
+    below a huge one (halved); the logged value is the one the epochs used, and the coefficient is saved."""
+    from stable_baselines3.common.logger import configure
+
+    model = RPO("MlpPolicy", PointMassEnv(num_envs=4), n_steps=8, kl_coef=0.2, adaptive_kl_target=target,
+                sync_free=sync_free, seed=0)  # fmt: skip
+    model.set_logger(configure(str(tmp_path), ["csv"]))
+    model.learn(3 * 8 * 4)
+    assert model.kl_coef == pytest.approx(0.2 * factor**3)
+    assert float(model.kl_coefficient()) == pytest.approx(0.2 * factor**3)
+    logged = np.genfromtxt(tmp_path / "progress.csv", delimiter=",", names=True)["trainkl_coef"]
+    # SB3 writes an iteration's row before its update: a row holds the update before it
+    np.testing.assert_allclose(logged[1:], [0.2, 0.2 * factor], rtol=1e-6)
+    model.save(tmp_path / "model.zip")
+    loaded = RPO.load(tmp_path / "model.zip", env=PointMassEnv(num_envs=4))
+    assert float(loaded.kl_coefficient()) == pytest.approx(0.2 * factor**3)
+
+
+def test_adaptive_kl_target_must_be_positive():
+    with pytest.raises(ValueError, match="adaptive_kl_target"):
+        RPO("MlpPolicy", PointMassEnv(num_envs=4), adaptive_kl_target=0.0)
