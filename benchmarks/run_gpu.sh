@@ -23,7 +23,7 @@ export PYTHONPATH=$PWD:$PWD/envs:${PYTHONPATH:-} PYTHONUNBUFFERED=1
 log="$out/run_gpu.txt"
 nvidia-smi -L > "$log"
 gpu_tests() {
-    timeout 150 python -m pytest tests/test_cuda.py tests/test_cuda_locomotion.py -m gpu -q -rA -p no:cacheprovider \
+    timeout 150 python -m pytest tests/test_cuda.py tests/test_cuda_locomotion.py tests/test_data_parallel.py -m gpu -q -rA -p no:cacheprovider \
         > /tmp/test_cuda.txt 2>&1
     echo "pytest rc=$?" >> "$log"
     tail -n 30 /tmp/test_cuda.txt >> "$log"

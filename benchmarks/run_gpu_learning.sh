@@ -26,7 +26,7 @@ timeout 60 python benchmarks/gradient_outliers.py --env WarpAnt-v0 --device cuda
     --model $runs/WarpAnt-v0/rpo_seed0/model.zip --tag ant_gpu > "$out/gradient_outliers.txt" 2>&1
 # The GPU tests last, in what time is left (RUN_TESTS=0 leaves them out); their output joins the outlier file.
 if [ "${RUN_TESTS:-1}" = 1 ]; then
-    timeout 100 python -m pytest tests/test_cuda.py tests/test_cuda_locomotion.py -m gpu -q -rA -p no:cacheprovider \
+    timeout 100 python -m pytest tests/test_cuda.py tests/test_cuda_locomotion.py tests/test_data_parallel.py -m gpu -q -rA -p no:cacheprovider \
         >> "$out/gradient_outliers.txt" 2>&1
     echo "pytest rc=$?" >> "$out/gradient_outliers.txt"
 fi

@@ -294,9 +294,10 @@ class RPO(OnPolicyAlgorithm):
         if isinstance(process_group, str) and process_group == "auto":
             process_group = _PROCESS_GROUP_OF_LOAD.get()
         self._data_parallel = DataParallel.join(process_group, device)
-        if self._data_parallel is not None and device.type == "cuda" and device.index is None:
-            device = torch.device("cuda", local_rank())
-            torch.cuda.set_device(device)
+        if self._data_parallel is not None and device.type == "cuda":
+            if device.index is None:
+                device = torch.device("cuda", local_rank())
+            torch.cuda.set_device(device)  # NCCL's object collectives use the current device
             self._data_parallel.device = device
         env = self._as_differentiable_vec_env(env, n_envs=n_envs, device=device, env_kwargs=self.env_kwargs)
         super().__init__(

@@ -166,7 +166,16 @@ def scenario_load(rank: int, world_size: int, folder: str) -> dict[str, Any]:
     return result
 
 
+def scenario_identical_cuda(rank: int, world_size: int, algo: str) -> dict[str, Any]:
+    # the sync-free path on a GPU (one per rank with NCCL, or both ranks on cuda:0 with gloo)
+    device = f"cuda:{rank % torch.cuda.device_count()}"
+    model = ALGOS[algo]("MlpPolicy", "WarpPendulum-v0", n_envs=64, n_steps=N_STEPS, seed=5, device=device)
+    model.learn(4 * N_STEPS * 64 * world_size)
+    return {"state": {key: value.cpu() for key, value in state_of(model).items()}, "num_timesteps": model.num_timesteps}
+
+
 SCENARIOS = {
+    "identical_cuda": scenario_identical_cuda,
     "load": scenario_load,
     "equivalence": scenario_equivalence,
     "identical": scenario_identical,
@@ -176,11 +185,13 @@ SCENARIOS = {
 }
 
 
-def _rank_main(rank: int, world_size: int, folder: str, scenario: str, args: tuple) -> None:
+def _rank_main(rank: int, world_size: int, folder: str, scenario: str, args: tuple, backend: str) -> None:
     torch.set_num_threads(1)
     try:
+        if backend == "nccl":
+            torch.cuda.set_device(rank)
         dist.init_process_group(
-            "gloo",
+            backend,
             init_method=f"file://{folder}/rendezvous",
             rank=rank,
             world_size=world_size,
@@ -193,11 +204,13 @@ def _rank_main(rank: int, world_size: int, folder: str, scenario: str, args: tup
     os._exit(0)  # without destroy_process_group: a dead peer must not make the survivor hang on the way out
 
 
-def run_ranks(tmp_path: Path, scenario: str, *args: Any, world_size: int = 2, timeout: float = 120) -> list[Any]:
+def run_ranks(
+    tmp_path: Path, scenario: str, *args: Any, world_size: int = 2, timeout: float = 120, backend: str = "gloo"
+) -> list[Any]:
     """Run ``scenario`` in ``world_size`` fresh processes; returns each rank's result (None for a rank that died)."""
     context = multiprocessing.get_context("spawn")
     processes = [
-        context.Process(target=_rank_main, args=(rank, world_size, str(tmp_path), scenario, args))
+        context.Process(target=_rank_main, args=(rank, world_size, str(tmp_path), scenario, args, backend))
         for rank in range(world_size)
     ]
     for process in processes:
@@ -288,6 +301,18 @@ def test_a_rank_that_dies_makes_the_other_fail_with_a_clear_error(tmp_path: Path
     assert survivor["error"] is not None, "the surviving rank trained on alone"
     assert "another rank died" in survivor["error"]
     assert survivor["seconds"] < 55  # before the process group's 60 s timeout: the closed connection was noticed
+
+
+@pytest.mark.gpu
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
+@pytest.mark.parametrize("algo", ["rpo", "sapo"])
+def test_ranks_on_cuda_keep_identical_weights(tmp_path: Path, algo: str) -> None:
+    """NCCL over two GPUs where there are two, else gloo with both ranks on one GPU."""
+    backend = "nccl" if torch.cuda.device_count() >= 2 and dist.is_nccl_available() else "gloo"
+    ranks = run_ranks(tmp_path, "identical_cuda", algo, backend=backend, timeout=300)
+    for key, value in ranks[0]["state"].items():
+        assert torch.equal(value, ranks[1]["state"][key]), key
+    assert ranks[0]["num_timesteps"] == 4 * N_STEPS * 64 * 2
 
 
 def test_merge_readouts_sums_counts_takes_maxima_and_averages_the_rest() -> None:
