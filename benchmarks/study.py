@@ -17,10 +17,11 @@ with its ``hyperparams/<algo>.yml`` entry and optional ``--set`` overrides):
   fewer env steps than ...") with bootstrap intervals.
 - ``stability``: on ``WarpCartPoleSwingUp-v0`` (seeds 0-9) and ``WarpHopper-v0`` (seeds 0-4), the shipped RPO against
   ``shac_reuse`` (SHAC's gradient reused for 5 epochs with neither the KL penalty nor the ratio clip), ``rpo_rms``
-  (dR/du divided by its RMS per window) and ``rpo_adaptive_kl`` (PPO's adaptive KL coefficient, target 0.05). Besides the above: per update (SB3's ``progress.csv``) ``train/kl``,
-  ``train/rho_max``, ``train/effective_sample_fraction`` and ``train/grad_norm_dR_du``, their median and maximum (for
-  the share in clip: minimum) over a run's updates and a plot of each against env steps, and whether any run blows up
-  (:data:`KL_LIMIT`, :data:`RHO_LIMIT`, a skipped non-finite update or a ``NonFiniteTrainingError``).
+  (dR/du divided by its RMS per window) and ``rpo_adaptive_kl`` (PPO's adaptive KL coefficient, target 0.05).
+  Besides the above: per update (SB3's ``progress.csv``) ``train/kl``, ``train/rho_max``,
+  ``train/effective_sample_fraction`` and ``train/grad_norm_dR_du``, their median and maximum (for the share in clip:
+  minimum) over a run's updates and a plot of each against env steps, and whether any run blows up (:data:`KL_LIMIT`,
+  :data:`RHO_LIMIT`, a skipped non-finite update or a ``NonFiniteTrainingError``).
 - ``ablation``: RPO's parts on ``WarpCartPoleSwingUp-v0`` (seeds 0-9) and ``WarpHopper-v0`` (seeds 0-2): no KL penalty,
   no clip, K = 1, 3, 10 epochs, a narrow clip (0.2 both ways), no entropy bonus, a tuned entropy temperature. The
   report is the classic one, every variant against the shipped RPO; the diagnostics go to the JSON.
@@ -609,17 +610,19 @@ def diagnose(progress: dict[str, np.ndarray]) -> dict[str, Any]:
 
 
 def load_runs(figure_name: str, results: Path, envs: list[str], variants: list[Variant], seeds: Sequence[int] | None):
-    """Every run of the figure found under ``results`` (sorted by env, variant, seed)."""
+    """Every run of the figure found under ``results`` (sorted by env, variant, seed), of ``seeds`` or else of the
+    figure's seeds of each env (a folder shared with another figure may hold more)."""
     root = figure_folder(results, figure_name)
     runs: list[Run] = []
     for env_id in envs:
+        env_seeds = seeds if seeds is not None else FIGURES[figure_name].envs.get(env_id)
         for variant in variants:
             for path in sorted((root / variant.name / env_id).glob(f"{variant.algo}_seed*/curve.json")):
                 saved = read_curve(path.parent)
                 if saved is None or not saved.get("curve"):
                     print(f"warning: cannot read {path}")
                     continue
-                if seeds is not None and saved["seed"] not in seeds:
+                if env_seeds is not None and saved["seed"] not in env_seeds:
                     continue
                 curve = np.asarray(saved["curve"], dtype=float)
                 run = Run(variant.name, env_id, int(saved["seed"]), path.parent, saved, curve, False)
