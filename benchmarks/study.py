@@ -130,6 +130,9 @@ ENVS: dict[str, EnvProtocol] = {
     # benchmarks/run_proximal_study.sh's protocol; a threshold above PPO's standing gait (~1200 at 2M steps) is far,
     # 1000 is the level RPO passes on its way up in that study
     "WarpHopper-v0": EnvProtocol(400_000, 8, threshold=1000.0, random_return=-101.0, step_multiple=2048, eval_every=131_072),
+    # a first look on the 2-core CPU (a 16-step RPO window of 64 hands takes ~6 s there), far from the entries' 4M steps;
+    # random return 107 +- 32 over seeds 0-9 (`study.py random hand`), the threshold about twice that
+    "WarpHandReorient-v0": EnvProtocol(65_536, 8, threshold=200.0, random_return=107.0, step_multiple=4096, eval_every=16_384),
 }
 
 
@@ -189,6 +192,11 @@ FIGURES: dict[str, Figure] = {
             SAPO_SHIPPED,
             PPO_SHIPPED,
         ),
+    ),
+    "hand": Figure(
+        "RPO against SHAC and PPO on WarpHandReorient-v0, a first look at 65k env steps on the CPU (seeds 0-2)",
+        envs={"WarpHandReorient-v0": (0, 1, 2)},
+        variants=(RPO_SHIPPED, SHAC_SHIPPED, PPO_SHIPPED),
     ),
     "stability": Figure(
         "Is RPO's reuse of dR/du stable? The shipped RPO, SHAC's gradient reused without proximal terms, RMS-normalised",
@@ -323,6 +331,7 @@ class Job:
     seed: int
     proto: Protocol
     results: Path
+    device: str = "cpu"
 
     @property
     def folder(self) -> Path:
@@ -340,6 +349,8 @@ class Job:
             "--eval-every", str(self.proto.eval_every), "--eval-episodes", str(self.proto.eval_episodes),
             "--threads", "1", "--results", str(self.results),
         ]  # fmt: skip
+        if self.device != "cpu":
+            command += ["--device", self.device]
         if self.variant.overrides:
             command += ["--set", *set_arguments(self.variant.overrides)]
         return command
@@ -402,7 +413,7 @@ def run_figure(args: argparse.Namespace) -> None:
                     if (variant.name, env_id, reason) not in skipped:
                         skipped.append((variant.name, env_id, reason))
                     continue
-                job = Job(variant, env_id, seed, proto, root / variant.name)
+                job = Job(variant, env_id, seed, proto, root / variant.name, args.device)
                 if is_finished(read_curve(job.folder), proto.budget):
                     finished += 1
                 else:
@@ -430,8 +441,9 @@ def run_figure(args: argparse.Namespace) -> None:
         "started": _now(),
         "jobs": args.jobs,
         "budget_scale": args.budget_scale,
+        "device": args.device,
         "runs": [f"{job.variant.name}/{job.env_id}/{job.folder.name}" for job in jobs],
-        "machine": machine(),
+        "machine": machine(args.device),
         "git": _git(),
     }
     with open(root / "sittings.jsonl", "a") as handle:
@@ -1412,11 +1424,14 @@ def main() -> None:
         default=1.0,
         help="scale every budget and cadence (smoke tests; needs --results other than the study's)",
     )
+    parser.add_argument("--device", default="cpu", help="cpu or cuda:N: where the runs train (run)")
     args = parser.parse_args()
     args.results = args.results.resolve()
     args.out = args.out.resolve()
     if args.budget_scale != 1.0 and args.command == "run" and args.results == STUDY.resolve():
         parser.error("a scaled study is not the study: give it its own --results folder")
+    if args.device != "cpu" and args.command == "run" and args.results == STUDY.resolve():
+        parser.error("the study's runs are the CPU's: give runs on another device their own --results folder")
     if args.command == "run":
         run_figure(args)
     elif args.command == "report":

@@ -148,3 +148,21 @@ WarpQuadruped-v0:
   ent_coef: 0.0
   max_grad_norm: 1.0
   policy_kwargs: "dict(net_arch=[400, 200, 100], log_std_init=-1.0)"
+
+# WarpHandReorient-v0: not measured yet (a first CPU run of 65k steps only: docs/manipulation.md); the
+# WarpHopper-v0 entry with gamma 0.99 (episodes of 600 steps).
+WarpHandReorient-v0:
+  n_envs: 64
+  n_timesteps: !!float 4.096e6
+  policy: 'MlpPolicy'
+  normalize: true
+  n_steps: 64
+  batch_size: 256
+  n_epochs: 10
+  gamma: 0.99
+  gae_lambda: 0.95
+  learning_rate: lin_3e-4
+  clip_range: 0.2
+  ent_coef: 0.0
+  max_grad_norm: 0.7
+  policy_kwargs: "dict(log_std_init=-1, ortho_init=False, activation_fn=nn.ReLU, net_arch=dict(pi=[256, 256], vf=[256, 256]))"

@@ -145,3 +145,23 @@ WarpQuadruped-v0:
   kl_coef: 0.2
   dR_du_normalization: rms
   policy_kwargs: "dict(net_arch=[400, 200, 100], log_std_init=-1.0)"
+
+# WarpHandReorient-v0: not measured yet (a first CPU run of 65k steps only: docs/manipulation.md); 16-step windows,
+# since dR/du through the hand-cube contacts departs from finite differences beyond a few steps. Rates and dR/du
+# normalisation as for WarpHopper-v0.
+WarpHandReorient-v0:
+  n_envs: 64
+  n_timesteps: !!float 4.096e6
+  policy: 'MlpPolicy'
+  n_steps: 16
+  gamma: 0.99
+  gae_lambda: 0.95
+  learning_rate: lin_5e-4
+  critic_learning_rate: lin_2e-3
+  tau: 0.8
+  critic_iterations: 16
+  n_critic_minibatches: 4
+  n_epochs: 5
+  kl_coef: 0.2
+  dR_du_normalization: rms
+  policy_kwargs: "dict(net_arch=[400, 200, 100], log_std_init=-1.0)"

@@ -122,3 +122,19 @@ WarpQuadruped-v0:
   critic_iterations: 16
   n_critic_minibatches: 4
   policy_kwargs: "dict(net_arch=[400, 200, 100], log_std_init=-1.0)"
+
+# WarpHandReorient-v0: not measured yet (a first CPU run of 65k steps only: docs/manipulation.md); 16-step windows
+# as RPO's entry. Rates as for WarpHopper-v0.
+WarpHandReorient-v0:
+  n_envs: 64
+  n_timesteps: !!float 4.096e6
+  policy: 'MlpPolicy'
+  n_steps: 16
+  gamma: 0.99
+  gae_lambda: 0.95
+  learning_rate: lin_2e-3
+  critic_learning_rate: lin_2e-3
+  tau: 0.8
+  critic_iterations: 16
+  n_critic_minibatches: 4
+  policy_kwargs: "dict(net_arch=[400, 200, 100], log_std_init=-1.0)"

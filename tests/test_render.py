@@ -17,6 +17,7 @@ import torch
 import warp_envs
 from warp_envs import rendering
 from warp_envs.locomotion.registry import LOCOMOTION_ENVS
+from warp_envs.manipulation.registry import MANIPULATION_ENVS
 
 CLASSIC = ("WarpPendulum-v0", "WarpCartPoleSwingUp-v0", "WarpAcrobotSwingUp-v0")
 #: Gymnasium's frame sizes of Pendulum-v1, CartPole-v1 and Acrobot-v1
@@ -25,7 +26,7 @@ CLASSIC_SHAPES = {
     "WarpCartPoleSwingUp-v0": (400, 600, 3),
     "WarpAcrobotSwingUp-v0": (500, 500, 3),
 }
-ROBOTS = tuple(LOCOMOTION_ENVS)
+ROBOTS = (*LOCOMOTION_ENVS, *(MANIPULATION_ENVS if importlib.util.find_spec("gymnasium_robotics") else ()))
 
 needs_pygame = pytest.mark.skipif(importlib.util.find_spec("pygame") is None, reason="pygame missing (the render extra)")
 
@@ -216,9 +217,12 @@ def _random_state(env, generator):
     state = env.rest_state().clone()
     coords = env.coord_count
     state[:coords] += torch.empty(coords).uniform_(-0.6, 0.6, generator=generator)
-    if coords > env.dof_count:  # a free root: position, then a unit quaternion (xyzw)
+    quaternion = torch.randn(4, generator=generator)
+    if "cube_qx" in env.state_names:  # the hand's free cube: a unit quaternion (xyzw) after its position
+        start = env.state_names.index("cube_qx")
+        state[start : start + 4] = quaternion / quaternion.norm()
+    elif coords > env.dof_count:  # a free root: position, then a unit quaternion (xyzw)
         state[:2] = torch.empty(2).uniform_(-1, 1, generator=generator)
-        quaternion = torch.randn(4, generator=generator)
         state[3:7] = quaternion / quaternion.norm()
     return state
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import gymnasium
 
 from warp_envs.locomotion.registry import LOCOMOTION_ENVS
+from warp_envs.manipulation.registry import MANIPULATION_ENVS
 
 #: id -> (module, vector env class, numpy env class, time limit). Entry points are strings, so nothing
 #: here imports an env's module (nor Newton) before the env is made.
@@ -15,12 +16,13 @@ CLASSIC_ENVS: dict[str, tuple[str, str, str, int]] = {
 }
 
 #: every env id this package registers
-ENV_IDS: tuple[str, ...] = (*CLASSIC_ENVS, *LOCOMOTION_ENVS)
+ENV_IDS: tuple[str, ...] = (*CLASSIC_ENVS, *LOCOMOTION_ENVS, *MANIPULATION_ENVS)
 
 
 def register_envs() -> None:
     """Register every env id with both entry points; registering again is a no-op."""
-    for env_id, (module, vector_class, single_class, max_episode_steps) in {**CLASSIC_ENVS, **LOCOMOTION_ENVS}.items():
+    every_env = {**CLASSIC_ENVS, **LOCOMOTION_ENVS, **MANIPULATION_ENVS}
+    for env_id, (module, vector_class, single_class, max_episode_steps) in every_env.items():
         if env_id in gymnasium.registry:
             continue
         gymnasium.register(

@@ -74,9 +74,11 @@ def pack_joint_state(
     bad: wp.array(dtype=int),
     coord_count: int,
     dof_count: int,
+    action_columns: int,
     next_state: wp.array2d(dtype=float),
 ):
-    """Gather Newton's joint arrays (and the action, into the extra columns) into the flat next state.
+    """Gather Newton's joint arrays (and the action, into the next ``action_columns`` columns) into the flat next
+    state; the columns after those are carried over from ``state`` (per-episode task data).
 
     A blown-up env keeps the state it started the step in, so that its observation and reward stay finite; the
     task kernels terminate it.
@@ -89,8 +91,10 @@ def pack_joint_state(
         value = joint_q[i * coord_count + k]
     elif k < coord_count + dof_count:
         value = joint_qd[i * dof_count + k - coord_count]
-    else:
+    elif k < coord_count + dof_count + action_columns:
         value = action[i, k - coord_count - dof_count]
+    else:
+        value = state[i, k]
     next_state[i, k] = value
 
 

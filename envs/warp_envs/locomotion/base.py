@@ -195,9 +195,11 @@ class StepBuffers:
     :param joint_f: the step's generalized forces (zeroed, then written, by every step)
     :param contacts: the contacts detected at the start of the step
     :param bad: per env, whether its simulation produced a NaN or an infinity
+    :param joint_target: the step's joint position targets, for robots driven by position targets
+        (:attr:`LocomotionVectorEnv.position_actuated`); ``None`` otherwise
     """
 
-    __slots__ = ("states", "matrices", "joint_f", "contacts", "bad")
+    __slots__ = ("states", "matrices", "joint_f", "contacts", "bad", "joint_target")
 
     def __init__(
         self,
@@ -206,6 +208,7 @@ class StepBuffers:
         joint_f: wp.array,
         contacts: newton.Contacts,
         bad: wp.array,
+        joint_target: wp.array | None = None,
     ) -> None:
         if len(states) != len(matrices) + 1:
             raise ValueError(f"{len(states)} states for {len(matrices)} substeps")
@@ -214,6 +217,7 @@ class StepBuffers:
         self.joint_f = joint_f
         self.contacts = contacts
         self.bad = bad
+        self.joint_target = joint_target
 
 
 class LocomotionVectorEnv(WarpVectorEnv):
@@ -265,8 +269,13 @@ class LocomotionVectorEnv(WarpVectorEnv):
     frame_dt: ClassVar[float] = 1.0 / 60.0
     #: default number of substeps per control step
     default_substeps: ClassVar[int] = 16
-    #: whether the flat state ends with the previous action (for tasks that observe it)
+    #: whether the flat state holds the previous action (for tasks that observe it), after the joint velocities
     stores_previous_action: ClassVar[bool] = False
+    #: columns after those that a step carries over unchanged (per-episode task data, e.g. a goal), set by the
+    #: initial state
+    carried_columns: ClassVar[int] = 0
+    #: whether actions set joint position targets (:meth:`launch_actuation`) instead of joint torques
+    position_actuated: ClassVar[bool] = False
     #: per-env indices (into the env's dofs) of the actuated joints, in action order
     actuated_dofs: ClassVar[tuple[int, ...]] = ()
     render_backend = "mujoco"
@@ -331,7 +340,8 @@ class LocomotionVectorEnv(WarpVectorEnv):
         self.dof_count = self.model.joint_dof_count // self.num_envs
         self.body_count = self.model.body_count // self.num_envs
         act_dim = int(np.prod(single_action_space.shape))
-        expected = self.coord_count + self.dof_count + (act_dim if self.stores_previous_action else 0)
+        self.action_columns = act_dim if self.stores_previous_action else 0
+        expected = self.coord_count + self.dof_count + self.action_columns + self.carried_columns
         if self.state_dim != expected:
             raise RuntimeError(f"{type(self).__name__}: {self.state_dim} state names for a {expected}-column state")
         if len(self.actuated_dofs) != act_dim:
@@ -352,6 +362,7 @@ class LocomotionVectorEnv(WarpVectorEnv):
         self._scratch_states = (self._new_state(requires_grad=False), self._new_state(requires_grad=False))
         self._scratch_contacts = self.collision.contacts()
         self._scratch_joint_f = wp.zeros(self.model.joint_dof_count, dtype=float, device=self._wp_device)
+        self._scratch_joint_target = self._new_joint_target(requires_grad=False)
         # Model.control() attaches the importer's custom attributes on every call; a shallow copy of one is enough.
         self._control_template = self.model.control(clone_variables=False)
         # Read once: sample_initial_state runs every step (autoreset) and must not wait for the device.
@@ -422,7 +433,13 @@ class LocomotionVectorEnv(WarpVectorEnv):
             joint_f=wp.zeros(model.joint_dof_count, dtype=float, device=device, requires_grad=True),
             contacts=self.collision.contacts(),
             bad=wp.empty(self.num_envs, dtype=int, device=device),
+            joint_target=self._new_joint_target(requires_grad=True),
         )
+
+    def _new_joint_target(self, requires_grad: bool) -> wp.array | None:
+        if not self.position_actuated:
+            return None
+        return wp.zeros(self.model.joint_coord_count, dtype=float, device=self._wp_device, requires_grad=requires_grad)
 
     def _recorded_matrices(self) -> list[_MatrixBuffers]:
         """Fresh mass-matrix buffers for each substep that assembles the matrix, shared by the substeps that reuse it."""
@@ -439,6 +456,7 @@ class LocomotionVectorEnv(WarpVectorEnv):
             joint_f=self._scratch_joint_f,
             contacts=self._scratch_contacts,
             bad=wp.empty(self.num_envs, dtype=int, device=self._wp_device),
+            joint_target=self._scratch_joint_target,
         )
 
     def launch_step_into(
@@ -459,9 +477,6 @@ class LocomotionVectorEnv(WarpVectorEnv):
         n, device = self.num_envs, self._wp_device
         coords, dofs = self.coord_count, self.dof_count
         first = buffers.states[0]
-        joint_f = buffers.joint_f
-        # Only the actuated dofs are written below; a reused buffer must not keep another step's torques elsewhere.
-        joint_f.zero_()
         wp.launch(
             unpack_joint_state,
             dim=(n, coords + dofs),
@@ -469,15 +484,8 @@ class LocomotionVectorEnv(WarpVectorEnv):
             outputs=[first.joint_q, first.joint_qd],
             device=device,
         )
-        wp.launch(
-            write_joint_forces,
-            dim=(n, self.act_dim),
-            inputs=[action, self._actuated, self._gains, dofs],
-            outputs=[joint_f],
-            device=device,
-        )
         control = copy.copy(self._control_template)
-        control.joint_f = joint_f
+        self.launch_actuation(action, buffers, control)
         self._collide(first, buffers.contacts)
 
         for k in range(self.substeps):
@@ -498,12 +506,27 @@ class LocomotionVectorEnv(WarpVectorEnv):
         wp.launch(
             pack_joint_state,
             dim=(n, self.state_dim),
-            inputs=[current.joint_q, current.joint_qd, action, state, bad, coords, dofs],
+            inputs=[current.joint_q, current.joint_qd, action, state, bad, coords, dofs, self.action_columns],
             outputs=[next_state],
             device=device,
         )
         self.launch_observe(next_state, obs)
         self.launch_task(obs, action, bad, reward, terminated)
+
+    def launch_actuation(self, action: wp.array, buffers: StepBuffers, control: newton.Control) -> None:
+        """Write the step's ``control`` from the clipped action: here joint torques, ``action * gain`` on the actuated
+        dofs, into ``buffers.joint_f``; a robot with :attr:`position_actuated` writes ``buffers.joint_target``."""
+        joint_f = buffers.joint_f
+        # Only the actuated dofs are written below; a reused buffer must not keep another step's torques elsewhere.
+        joint_f.zero_()
+        wp.launch(
+            write_joint_forces,
+            dim=(self.num_envs, self.act_dim),
+            inputs=[action, self._actuated, self._gains, self.dof_count],
+            outputs=[joint_f],
+            device=self._wp_device,
+        )
+        control.joint_f = joint_f
 
     # ----------------------------------------------------------------------------------------------
     # Rendering

@@ -1,0 +1,1 @@
+"""Dexterous manipulation envs on Newton (``WarpHandReorient-v0``)."""
