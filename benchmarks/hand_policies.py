@@ -1,8 +1,8 @@
 """How far trained policies turn the cube: the rotation error of WarpHandReorient-v0 policies, next to references.
 
-    python benchmarks/hand_policies.py [--runs benchmarks/results/study/hand] [--episodes 16]
+    python benchmarks/hand_policies.py [--runs benchmarks/results/study/hand ...] [--episodes 16]
 
-For every trained model under ``--runs`` (``<variant>/WarpHandReorient-v0/<algo>_seed<k>/model.zip``, as
+For every trained model under each folder of ``--runs`` (``<variant>/WarpHandReorient-v0/<algo>_seed<k>/model.zip``, as
 ``benchmarks/study.py run hand`` leaves them), and for two references (uniform random actions, and zero action: the
 hand holding still), runs ``--episodes`` deterministic episodes (one per env; start states of evaluation seed 1000,
 the same for every policy) and reports:
@@ -19,6 +19,7 @@ Writes ``benchmarks/results/hand_policies.json`` and ``hand_policies.png`` (mean
 from __future__ import annotations
 
 import argparse
+import json
 from pathlib import Path
 from typing import Any
 
@@ -80,6 +81,12 @@ def rollout(policy: Any, episodes: int) -> dict[str, Any]:
     }
 
 
+def read_budget(folder: Path) -> int:
+    """:return: the env steps a saved run has trained for (its curve's last evaluation)"""
+    with open(folder / "curve.json") as handle:
+        return int(json.load(handle)["curve"][-1][0])
+
+
 def model_policy(folder: Path, algo: str) -> Any:
     """The deterministic policy of a saved run, with PPO's observation normaliser where it has one."""
     model = ALGOS[algo].load(folder / "model.zip", device="cpu")
@@ -99,7 +106,7 @@ def model_policy(folder: Path, algo: str) -> Any:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--runs", type=Path, default=RESULTS / "study" / "hand")
+    parser.add_argument("--runs", type=Path, nargs="+", default=[RESULTS / "study" / "hand"])
     parser.add_argument("--episodes", type=int, default=16)
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -109,10 +116,13 @@ def main() -> None:
         "random actions": lambda obs: torch.rand(obs.shape[0], 20, generator=generator) * 2 - 1,
         "zero action": lambda obs: torch.zeros(obs.shape[0], 20),
     }
-    for model in sorted(args.runs.glob(f"*/{ENV_ID}/*_seed*/model.zip")):
-        folder = model.parent
-        algo = folder.name.rsplit("_seed", 1)[0]
-        policies[f"{folder.parent.parent.name} seed {folder.name.rsplit('_seed', 1)[1]}"] = model_policy(folder, algo)
+    for runs in args.runs:
+        for model in sorted(runs.glob(f"*/{ENV_ID}/*_seed*/model.zip")):
+            folder = model.parent
+            algo, seed = folder.name.rsplit("_seed", 1)
+            budget = read_budget(folder)
+            name = f"{folder.parent.parent.name} seed {seed}, {budget // 1024}k steps"
+            policies[name] = model_policy(folder, algo)
     results = {name: rollout(policy, args.episodes) for name, policy in policies.items()}
     print_table(
         ["policy", "start error (deg)", "error over the last second (deg)", "reached the goal", "dropped", "return"],

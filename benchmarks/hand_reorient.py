@@ -12,6 +12,8 @@ Prints two tables and writes ``benchmarks/results/hand_reorient_<cpu|cuda>_<num_
   grip's kinks show already in one step), for windows of each horizon: in
   the air (the cube 50 cm above the hand) and with the cube held (resting in the palm under the fingers). The error is
   max |AD - FD| / max |FD|;
+- on the CPU, the same for windows of 4, 8 and 16 steps from ``--starts`` held starts of their own (40 random steps
+  each): the median cosine, a sturdier figure than one start's;
 - on the CPU, for a few contact parameters (the shipped ones first), how far the first action's |dR/du| spreads over
   16 envs in a 16-step window under random actions: the friction coefficient decides whether it explodes.
 """
@@ -20,7 +22,9 @@ from __future__ import annotations
 
 import argparse
 import time
+from typing import Any
 
+import numpy as np
 import torch
 from common import machine, print_table, write_json
 
@@ -46,12 +50,29 @@ def start_state(cube_height: float, settle: int) -> torch.Tensor:
     return env.get_state()[0].clone()
 
 
-def gradient_error(state0: torch.Tensor, horizon: int, eps: float) -> dict[str, float]:
+def held_start(seed: int) -> torch.Tensor:
+    """A held start of its own: the seed's random start pose and cube orientation, its goal a half turn about x, then
+    40 steps of random actions (+-0.3) with the cube in the palm."""
+    env = HandReorientVectorEnv(num_envs=1, max_episode_steps=None, autoreset=False)
+    env.reset(seed=seed)
+    state = env.get_state().clone()
+    state[0, -4:] = torch.tensor([1.0, 0.0, 0.0, 0.0])
+    env.set_state(state)
+    generator = torch.Generator().manual_seed(seed)
+    with torch.no_grad():
+        for _ in range(40):
+            env.step(0.3 * (2 * torch.rand(1, env.act_dim, generator=generator) - 1))
+    return env.get_state()[0].clone()
+
+
+def gradient_error(state0: torch.Tensor, horizon: int, eps: float, **env_options: Any) -> dict[str, float]:
     """The first action's derivative of a ``horizon``-step window's return plus weighted final state, autograd against
     central differences (one batch)."""
     act_dim = len(HandReorientVectorEnv.actuated_dofs)
     num_envs = 2 * act_dim + 1
-    env = HandReorientVectorEnv(num_envs=num_envs, max_episode_steps=None, autoreset=False, stochastic_init=False)
+    env = HandReorientVectorEnv(
+        num_envs=num_envs, max_episode_steps=None, autoreset=False, stochastic_init=False, **env_options
+    )
     env.reset(seed=0)
     env.set_state(state0.expand(num_envs, -1).contiguous())
     actions = ((torch.rand(horizon, act_dim, generator=torch.Generator().manual_seed(1)) * 2 - 1) * 0.5).requires_grad_()
@@ -114,10 +135,10 @@ CONTACTS = [
 ]
 
 
-def step_milliseconds(num_envs: int, device: str, repeats: int = 3) -> dict[str, float]:
+def step_milliseconds(num_envs: int, device: str, repeats: int = 3, **env_options: Any) -> dict[str, float]:
     """Median milliseconds per control step: forward only, and over a 16-step window on the tape, the forward steps and
     the backward pass together (what a training window costs per step)."""
-    env = HandReorientVectorEnv(num_envs=num_envs, device=device)
+    env = HandReorientVectorEnv(num_envs=num_envs, device=device, **env_options)
     env.reset(seed=0)
     generator = torch.Generator(device=device).manual_seed(0)
 
@@ -158,6 +179,7 @@ def main() -> None:
     parser.add_argument("--num-envs", type=int, default=64)
     parser.add_argument("--horizons", type=int, nargs="+", default=[1, 2, 4, 8, 16])
     parser.add_argument("--eps", type=float, default=1e-3, help="finite-difference step, in action units")
+    parser.add_argument("--starts", type=int, default=6, help="held starts of the median-cosine table (CPU)")
     args = parser.parse_args()
     torch.set_num_threads(1)
 
@@ -176,6 +198,18 @@ def main() -> None:
         for row in table
     ]
     print_table(["case", "horizon", "max |AD - FD| / max |FD|", "cosine", "max |AD|", "max |FD|"], rows)
+    starts: dict[int, list[float]] = {}
+    if args.device == "cpu":
+        for seed in range(args.starts):
+            state0 = held_start(seed)
+            if abs(float(state0[DOFS + 2]) - HandReorientVectorEnv.cube_rest[2]) > 0.02:
+                continue  # the cube left the palm during the random steps
+            for horizon in (4, 8, 16):
+                starts.setdefault(horizon, []).append(gradient_error(state0, horizon, args.eps)["cosine"])
+        print_table(
+            ["horizon", "held starts", "median cosine (AD, FD)", "lowest", "highest"],
+            [[h, len(c), f"{np.median(c):.3f}", f"{min(c):.3f}", f"{max(c):.3f}"] for h, c in starts.items()],
+        )
     spread = [window_gradient_spread(contact) for contact in CONTACTS] if args.device == "cpu" else []
     if spread:
         print_table(
@@ -185,7 +219,9 @@ def main() -> None:
         )  # fmt: skip
     path = write_json(
         f"hand_reorient_{args.device.split(':')[0]}_{args.num_envs}",
-        {"machine": machine(args.device), "num_envs": args.num_envs, "eps": args.eps, "speed": speed, "gradients": gradients,
+        {"machine": machine(args.device), "num_envs": args.num_envs, "eps": args.eps,
+         "speed": speed,
+         "gradients": gradients, "held_starts_cosine": starts,
          "gradient_spread": spread},
     )  # fmt: skip
     print(f"wrote {path}")

@@ -8,13 +8,19 @@
 #   ~/device-study/hand_cuda, which outlives the call on a warm machine: the same command again resumes the runs the
 #   time limit (LIMIT_S, default 540 s) cut short. They come back packed as $OUT/study_hand_cuda.tgz, without models.
 #   SEEDS (default 0) chooses the seeds.
-# The hand's model files come from HAND_ASSETS (default .gpu/b/hand_assets: the XML files of Gymnasium-Robotics' hand
-# folder under gymnasium_robotics/envs/assets/hand, with an empty gymnasium_robotics/__init__.py), since the machine
-# reaches no registry.
+# The hand's model files come from HAND_ASSETS, since the machine reaches no registry: by default
+# ~/gpu-stage/hand_assets, which receive.sh copies from .gpu/a/hand_assets (the XML files of Gymnasium-Robotics' hand
+# folder under gymnasium_robotics/envs/assets/hand, beside an empty gymnasium_robotics/__init__.py). With the hand's
+# results the tracked tree is 15 MiB, so that .gpu/b no longer fits a call with it: the small wheels (gymnasium,
+# stable-baselines3, cloudpickle, farama-notifications) travel in .gpu/a/wheels-extra and are installed here.
+extra=$HOME/gpu-stage/wheels-extra
+if [ -d "$extra" ] && ! python3 -c "import stable_baselines3" 2> /dev/null; then
+    python3 -m pip install -q --no-index --no-deps --target "$HOME/gpu-stage/site" "$extra"/*.whl
+fi
 set -uo pipefail
 out=${OUT:-/tmp/device_out}
 mkdir -p "$out"
-export PYTHONPATH=$PWD:$PWD/envs:${HAND_ASSETS:-$PWD/.gpu/b/hand_assets}:${PYTHONPATH:-} PYTHONUNBUFFERED=1
+export PYTHONPATH=$PWD:$PWD/envs:${HAND_ASSETS:-$HOME/gpu-stage/hand_assets}:${PYTHONPATH:-} PYTHONUNBUFFERED=1
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv > "$out/gpu.txt" 2>&1
 runs=$HOME/device-study/hand_cuda
 mkdir -p "$runs"

@@ -111,10 +111,9 @@ def test_window_gradients_match_finite_differences_with_the_cube_held(horizon, r
     """The cube resting in the palm under the fingers: dR/du through the penalty contacts.
 
     eps 1e-3: the grip's kinks (contacts opening and closing, stick-slip) show at 1e-2 already in one step. The
-    tolerance widens with the window: the contacts between the cube and the fingers are detected at every step from
-    the perturbed states, off the tape, and autograd misses how their points move with the state (docs/manipulation.md:
-    off by 1 % at 1 step, ~15 % at 2-4 steps, uncorrelated from 8 steps on). Measured here: 1 step 1.1e-2, cosine
-    0.99996; 4 steps 0.17, cosine 0.9896.
+    tolerance widens with the window: the contacts are detected at every step from the perturbed states, off the tape,
+    and the return itself has kinks there; from 8 steps on the two no longer agree (docs/manipulation.md). Measured
+    here: 1 step 1.1e-2 (cosine 0.99996), 4 steps 0.17 (0.990).
     """
     state0 = hand_state(HandReorientVectorEnv(num_envs=1), settle=30)
     ad, fd, final = window_derivatives(state0, random_actions(horizon, seed=1), perturbed_steps=1, eps=1e-3)
@@ -232,3 +231,37 @@ def test_random_steps_stay_finite():
 def test_1000_random_steps_at_64_envs_stay_finite():
     finished, _ = _random_steps(64, 1000)
     assert finished > 64, "random actions should drop cubes (or time out) within 1000 steps"
+
+
+def test_a_missing_gymnasium_robotics_says_how_to_install_it(monkeypatch):
+    from warp_envs.manipulation import hand_reorient
+
+    real_find_spec = importlib.util.find_spec
+    monkeypatch.setattr(
+        hand_reorient.importlib.util,
+        "find_spec",
+        lambda name, *args: None if name == "gymnasium_robotics" else real_find_spec(name, *args),
+    )
+    with pytest.raises(ImportError, match=r"sb3-rpo\[manipulation\]"):
+        HandReorientVectorEnv(num_envs=1)
+
+
+def test_actions_are_joint_targets_over_the_control_ranges():
+    """A constant action holds each finger joint at ``low + (a + 1) / 2 (high - low)``; a distal joint follows the
+    target of its middle joint (the tendon coupling)."""
+    env = HandReorientVectorEnv(num_envs=1, stochastic_init=False, max_episode_steps=None, autoreset=False)
+    env.reset(seed=0)
+    state = env.get_state().clone()
+    state[0, CUBE_Z] += 0.5  # the cube out of the way
+    env.set_state(state)
+    action = torch.linspace(-0.8, 0.8, env.act_dim)
+    with torch.no_grad():
+        for _ in range(240):
+            env.step(action[None])
+    joints = env.get_state()[0, :DOFS]
+    low, high = env._joint_low, env._joint_high
+    for dof, name in enumerate(HAND_JOINTS):
+        driver = ACTUATORS.index({"FFJ0": "FFJ1", "MFJ0": "MFJ1", "RFJ0": "RFJ1", "LFJ0": "LFJ1"}.get(name, name))
+        target = low[dof] + 0.5 * (float(action[driver]) + 1.0) * (high[dof] - low[dof])
+        tolerance = 0.1 if name.startswith("WR") else 0.03  # the wrist carries the hand's weight
+        assert abs(float(joints[dof]) - target) < tolerance, f"{name}: {float(joints[dof]):.3f} against target {target:.3f}"
