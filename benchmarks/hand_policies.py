@@ -121,7 +121,7 @@ def main() -> None:
             folder = model.parent
             algo, seed = folder.name.rsplit("_seed", 1)
             budget = read_budget(folder)
-            name = f"{folder.parent.parent.name} seed {seed}, {budget // 1024}k steps"
+            name = f"{folder.parent.parent.name} seed {seed}, {budget:,} steps"
             policies[name] = model_policy(folder, algo)
     results = {name: rollout(policy, args.episodes) for name, policy in policies.items()}
     print_table(

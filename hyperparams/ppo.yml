@@ -149,7 +149,8 @@ WarpQuadruped-v0:
   max_grad_norm: 1.0
   policy_kwargs: "dict(net_arch=[400, 200, 100], log_std_init=-1.0)"
 
-# WarpHandReorient-v0: not measured yet (a first CPU run of 65k steps only: docs/manipulation.md); the
+# WarpHandReorient-v0: not measured yet (65k steps only, docs/manipulation.md); a first CPU look: final-return IQM 211
+# [161, 311] over seeds 0-2. The
 # WarpHopper-v0 entry with gamma 0.99 (episodes of 600 steps).
 WarpHandReorient-v0:
   n_envs: 64

@@ -146,7 +146,8 @@ WarpQuadruped-v0:
   dR_du_normalization: rms
   policy_kwargs: "dict(net_arch=[400, 200, 100], log_std_init=-1.0)"
 
-# WarpHandReorient-v0: not measured yet (a first CPU run of 65k steps only: docs/manipulation.md); 16-step windows,
+# WarpHandReorient-v0: not measured yet (65k steps only, docs/manipulation.md); a first CPU look: final-return IQM 216
+# [106, 298] over seeds 0-2, a policy that holds the cube and does not turn it. 16-step windows,
 # since dR/du through the hand-cube contacts departs from finite differences beyond a few steps. Rates and dR/du
 # normalisation as for WarpHopper-v0.
 WarpHandReorient-v0:

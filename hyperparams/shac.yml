@@ -123,7 +123,8 @@ WarpQuadruped-v0:
   n_critic_minibatches: 4
   policy_kwargs: "dict(net_arch=[400, 200, 100], log_std_init=-1.0)"
 
-# WarpHandReorient-v0: not measured yet (a first CPU run of 65k steps only: docs/manipulation.md); 16-step windows
+# WarpHandReorient-v0: not measured yet (65k steps only, docs/manipulation.md); a first CPU look: final-return IQM 139
+# [43, 204] over seeds 0-2. 16-step windows
 # as RPO's entry. Rates as for WarpHopper-v0.
 WarpHandReorient-v0:
   n_envs: 64
