@@ -24,7 +24,7 @@ from gymnasium.utils.env_checker import check_env  # noqa: E402
 import warp_envs  # noqa: E402,F401  (registers the envs)
 from warp_envs import is_differentiable_env, make_vector_env  # noqa: E402
 from warp_envs.locomotion.base import FeatherstoneStepper  # noqa: E402
-from warp_envs.manipulation.hand_reorient import ACTUATORS, HAND_JOINTS, HandReorientVectorEnv  # noqa: E402
+from warp_envs.manipulation.hand_reorient import ACTUATORS, COUPLED, HAND_JOINTS, HandReorientVectorEnv  # noqa: E402
 
 DOFS = len(HAND_JOINTS)
 CUBE_Z = DOFS + 2
@@ -261,7 +261,7 @@ def test_actions_are_joint_targets_over_the_control_ranges():
     joints = env.get_state()[0, :DOFS]
     low, high = env._joint_low, env._joint_high
     for dof, name in enumerate(HAND_JOINTS):
-        driver = ACTUATORS.index({"FFJ0": "FFJ1", "MFJ0": "MFJ1", "RFJ0": "RFJ1", "LFJ0": "LFJ1"}.get(name, name))
+        driver = ACTUATORS.index(COUPLED.get(name, name))
         target = low[dof] + 0.5 * (float(action[driver]) + 1.0) * (high[dof] - low[dof])
         tolerance = 0.1 if name.startswith("WR") else 0.03  # the wrist carries the hand's weight
         assert abs(float(joints[dof]) - target) < tolerance, f"{name}: {float(joints[dof]):.3f} against target {target:.3f}"
