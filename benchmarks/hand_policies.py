@@ -30,6 +30,7 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import VecNormalize
 
 from sb3_rpo import RPO, SHAC, make_differentiable_vec_env
+from warp_envs.manipulation.hand_reorient import rotation_angle
 
 ENV_ID = "WarpHandReorient-v0"
 ALGOS: dict[str, type] = {"rpo": RPO, "shac": SHAC, "ppo": PPO}
@@ -45,27 +46,23 @@ def rollout(policy: Any, episodes: int) -> dict[str, Any]:
     """
     env = make_differentiable_vec_env(ENV_ID, n_envs=episodes).torch_env
     obs, _ = env.reset(seed=EVAL_SEED)
-    hand = env
-    errors: list[torch.Tensor] = [hand.rotation_error(hand.get_state())]
+    errors: list[torch.Tensor] = [env.rotation_error(env.get_state())]
     running = torch.ones(episodes, dtype=torch.bool)
     returns = torch.zeros(episodes)
     success = torch.zeros(episodes, dtype=torch.bool)
     dropped = torch.zeros(episodes, dtype=torch.bool)
-    running_steps = [running.clone()]
     while bool(running.any()):
         obs, reward, terminated, truncated, info = env.step(policy(obs))
         returns += torch.where(running, reward, torch.zeros_like(reward))
         final = info["final_obs"]
         # the final observation holds d = q_cube q_goal^-1 of the ended episode; the state has restarted already
-        base = 2 * hand.hand_dofs
-        difference = final[:, base + 17 : base + 21]
-        angle = 2 * torch.atan2(difference[:, :3].norm(dim=-1), difference[:, 3].abs())
+        base = 2 * env.hand_dofs
+        angle = rotation_angle(final[:, base + 17 : base + 21])
         ended_now = running & terminated
-        success |= ended_now & (angle <= hand.success_tolerance)
-        dropped |= ended_now & (angle > hand.success_tolerance)
+        success |= ended_now & (angle <= env.success_tolerance)
+        dropped |= ended_now & (angle > env.success_tolerance)
         errors.append(torch.where(running, angle, torch.full_like(angle, float("nan"))))
         running &= ~(terminated | truncated)
-        running_steps.append(running.clone())
     error = torch.stack(errors).numpy()  # (steps + 1, episodes) radians, NaN after an episode ended
     last = []
     for episode in range(episodes):

@@ -8,6 +8,8 @@ Quaternions are Warp's ``(x, y, z, w)``.
 
 import warp as wp
 
+from warp_envs.kernels.locomotion import squared_action, write_reward
+
 #: observation layout offsets past the hand's joints: cube position (3), quaternion (4), linear and angular velocity (6),
 #: goal quaternion (4), rotation from the goal to the cube (4)
 CUBE_OBS = 21
@@ -115,18 +117,11 @@ def hand_reorient_reward(
     offset = wp.vec3(obs[i, base], obs[i, base + 1], obs[i, base + 2])
     difference = wp.quat(obs[i, base + 17], obs[i, base + 18], obs[i, base + 19], obs[i, base + 20])
     angle = rotation_angle(difference)
-    effort = wp.float32(0.0)
-    for j in range(act_dim):
-        effort += action[i, j] * action[i, j]
+    effort = squared_action(action, i, act_dim)
     value = (
         -distance_weight * wp.sqrt(wp.dot(offset, offset) + 1.0e-12) + 1.0 / (angle + rotation_eps) - action_penalty * effort
     )
     success = angle <= success_tolerance
     if success:
         value += success_bonus
-    dropped = offset[2] < -drop_height
-    if bad[i] != 0:
-        reward[i] = 0.0
-    else:
-        reward[i] = value
-    terminated[i] = success or dropped or bad[i] != 0
+    write_reward(reward, terminated, i, value, success or offset[2] < -drop_height, bad[i])

@@ -67,6 +67,11 @@ def quat_random(num: int, generator: torch.Generator, device: torch.device) -> t
     return torch.stack((r1 * torch.sin(a), r1 * torch.cos(a), r2 * torch.sin(b), r2 * torch.cos(b)), dim=-1)
 
 
+def rotation_angle(quaternion: torch.Tensor) -> torch.Tensor:
+    """:return: ``(...)`` the angle [rad] of the rotations ``(..., 4)`` (``x, y, z, w``), in ``[0, pi]``"""
+    return 2.0 * torch.atan2(torch.linalg.vector_norm(quaternion[..., :3], dim=-1), quaternion[..., 3].abs())
+
+
 class HandReorientVectorEnv(LocomotionVectorEnv):
     r"""In-hand reorientation: the Shadow Dexterous Hand turns a free cube in its palm to a goal orientation.
 
@@ -215,8 +220,6 @@ class HandReorientVectorEnv(LocomotionVectorEnv):
         self._action_of_dof = wp.array(action_of_dof, dtype=int, device=device_name)
         self._target_low = wp.array(target_low, dtype=float, device=device_name)
         self._target_high = wp.array(target_high, dtype=float, device=device_name)
-        self._obs_low = wp.array(low, dtype=float, device=device_name)
-        self._obs_high = wp.array(high, dtype=float, device=device_name)
         self._low_tensor = torch.as_tensor(low, dtype=dtype, device=self.device)
         self._high_tensor = torch.as_tensor(high, dtype=dtype, device=self.device)
 
@@ -297,8 +300,9 @@ class HandReorientVectorEnv(LocomotionVectorEnv):
                 self.coord_count,
                 self.dof_count,
                 self.act_dim,
-                self._obs_low,
-                self._obs_high,
+                # the observation reads the hand's joints' ranges, the first entries of the targets' ones
+                self._target_low,
+                self._target_high,
                 wp.vec3(*self._cube_rest.tolist()),
                 float(self.joint_vel_obs_scale),
                 float(self.angular_vel_obs_scale),
@@ -342,8 +346,7 @@ class HandReorientVectorEnv(LocomotionVectorEnv):
         cube = state[:, dofs + 3 : dofs + 7]
         goal = state[:, -4:]
         goal_inverse = torch.cat((-goal[:, :3], goal[:, 3:]), dim=-1)
-        difference = quat_mul(cube, goal_inverse)
-        return 2.0 * torch.atan2(torch.linalg.vector_norm(difference[:, :3], dim=-1), difference[:, 3].abs())
+        return rotation_angle(quat_mul(cube, goal_inverse))
 
     # ----------------------------------------------------------------------------------------------
     # Rendering
