@@ -17,7 +17,7 @@ from stable_baselines3.common.evaluation import evaluate_policy
 
 RESULTS = Path(__file__).resolve().parent / "results"
 #: the runs' per-update logs (SB3's ``progress*.csv``), packed: they were most of the results' bytes and compress
-#: threefold. ``python benchmarks/pack_progress.py`` moves finished runs' loose files into it; readers look beside the
+#: threefold. ``python -m benchmarks.pack_progress`` moves finished runs' loose files into it; readers look beside the
 #: run first (:func:`progress_texts`)
 PROGRESS_ARCHIVE = RESULTS / "progress.tar.xz"
 _packed: dict[str, str] | None = None

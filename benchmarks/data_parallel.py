@@ -2,8 +2,8 @@
 envs per rank (weak scaling: every rank does the work of the 1-rank run, and the ranks wait for each other at every
 all-reduce).
 
-    python benchmarks/data_parallel.py                                  # CPU: 1 and 2 processes (gloo), 1 thread each
-    python benchmarks/data_parallel.py --device cuda --ranks 1 2 4 8 --envs WarpAnt-v0 --num-envs 4096
+    python -m benchmarks.data_parallel                                  # CPU: 1 and 2 processes (gloo), 1 thread each
+    python -m benchmarks.data_parallel --device cuda --ranks 1 2 4 8 --envs WarpAnt-v0 --num-envs 4096
                                                                          # one GPU per rank (NCCL)
 
 The robots run their control steps from captured graphs, as by default (``--no-graphs``: without).
@@ -31,7 +31,8 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from common import RESULTS, machine, print_table, write_json
+
+from benchmarks.common import RESULTS, machine, print_table, write_json
 
 
 def _rank(rank: int, world_size: int, folder: str, config: dict[str, Any]) -> None:

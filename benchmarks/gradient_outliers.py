@@ -1,8 +1,8 @@
 """Where dR/du gets huge on a robot: the distribution of per-step |dR/du| over BPTT windows, and what the outliers share.
 
-    python benchmarks/gradient_outliers.py --env WarpHopper-v0 \
+    python -m benchmarks.gradient_outliers --env WarpHopper-v0 \
         --model benchmarks/results/locomotion/WarpHopper-v0/rpo_seed0/model.zip
-    python benchmarks/gradient_outliers.py --env WarpAnt-v0 --device cuda:0 --num-envs 4096 --tag ant_gpu
+    python -m benchmarks.gradient_outliers --env WarpAnt-v0 --device cuda:0 --num-envs 4096 --tag ant_gpu
 
 Runs ``--windows`` windows of ``--horizon`` steps with the policy's stochastic actions (a saved RPO/SHAC model, or
 Gaussian noise of std ``--random-std`` in the pre-tanh space without one), takes ``dR/du_t`` of the discounted window
@@ -25,8 +25,8 @@ from typing import Any
 
 import numpy as np
 import torch
-from common import machine, print_table, write_json
 
+from benchmarks.common import machine, print_table, write_json
 from sb3_rpo.rpo import window_returns
 
 

@@ -1,6 +1,6 @@
 """How far trained policies turn the cube: the rotation error of WarpHandReorient-v0 policies, next to references.
 
-    python benchmarks/hand_policies.py [--runs benchmarks/results/study/hand ...] [--episodes 16]
+    python -m benchmarks.hand_policies [--runs benchmarks/results/study/hand ...] [--episodes 16]
 
 For every trained model under each folder of ``--runs`` (``<variant>/WarpHandReorient-v0/<algo>_seed<k>/model.zip``, as
 ``benchmarks/study.py run hand`` leaves them), and for two references (uniform random actions, and zero action: the
@@ -25,10 +25,10 @@ from typing import Any
 
 import numpy as np
 import torch
-from common import RESULTS, machine, print_table, write_json
 from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import VecNormalize
 
+from benchmarks.common import RESULTS, machine, print_table, write_json
 from sb3_rpo import RPO, SHAC, make_differentiable_vec_env
 from warp_envs.manipulation.hand_reorient import rotation_angle
 

@@ -1,6 +1,6 @@
 """WarpHandReorient-v0: the cost of a control step, and how far autograd's dR/du is from finite differences.
 
-    python benchmarks/hand_reorient.py [--device cpu] [--num-envs 64] [--horizons 1 2 4 8]
+    python -m benchmarks.hand_reorient [--device cpu] [--num-envs 64] [--horizons 1 2 4 8]
 
 Prints two tables and writes ``benchmarks/results/hand_reorient_<cpu|cuda>_<num_envs>.json``:
 
@@ -26,9 +26,9 @@ from typing import Any
 
 import numpy as np
 import torch
-from common import machine, print_table, write_json
 
 import warp_envs  # noqa: F401  (registers the envs)
+from benchmarks.common import machine, print_table, write_json
 from warp_envs.manipulation.hand_reorient import HAND_JOINTS, HandReorientVectorEnv
 
 DOFS = len(HAND_JOINTS)

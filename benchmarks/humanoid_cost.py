@@ -1,8 +1,8 @@
 """What a ``WarpHumanoid-v0`` control step costs, and what fewer substeps or a reused mass matrix would change.
 
-    python benchmarks/humanoid_cost.py throughput --configs 48 48:fuse=0 24 48:mmi=4 --repeats 3
-    python benchmarks/humanoid_cost.py substeps --substeps 48 32 24
-    python benchmarks/humanoid_cost.py check --configs 48:fuse=0
+    python -m benchmarks.humanoid_cost throughput --configs 48 48:fuse=0 24 48:mmi=4 --repeats 3
+    python -m benchmarks.humanoid_cost substeps --substeps 48 32 24
+    python -m benchmarks.humanoid_cost check --configs 48:fuse=0
 
 A configuration is ``<substeps>[:mmi=<k>][:fuse=<0|1>]``: the substeps per control step, the mass-matrix interval
 (``mass_matrix_interval``) and whether Featherstone's tile kernel fuses the Cholesky factorisation into the mass-matrix
@@ -34,8 +34,9 @@ from typing import Any
 
 import numpy as np
 import torch
-from common import machine, print_table, write_json
-from gradient_outliers import window_gradients
+
+from benchmarks.common import machine, print_table, write_json
+from benchmarks.gradient_outliers import window_gradients
 
 ENV_ID = "WarpHumanoid-v0"
 
@@ -81,7 +82,7 @@ def label(config: dict[str, int]) -> str:
 # throughput
 # ----------------------------------------------------------------------------------------------
 def throughput(args: argparse.Namespace) -> dict[str, Any]:
-    from common import step_windows
+    from benchmarks.common import step_windows
 
     configs = [parse_config(text) for text in args.configs]
     runs = []

@@ -1,7 +1,7 @@
 """Learning on the robots: RPO vs SHAC vs SB3 PPO on one locomotion env, same env-step budget, seeds and evaluation.
 
-    python benchmarks/locomotion_learning.py --env WarpHopper-v0 --algo rpo --seed 0 --budget 2000000   # one run
-    python benchmarks/locomotion_learning.py --env WarpHopper-v0 --report                               # table, plots
+    python -m benchmarks.locomotion_learning --env WarpHopper-v0 --algo rpo --seed 0 --budget 2000000   # one run
+    python -m benchmarks.locomotion_learning --env WarpHopper-v0 --report                               # table, plots
 
 Every run takes its settings from this package's ``hyperparams/<algo>.yml`` entry for the env (the YAML is the one
 source; ``--n-envs`` overrides its ``n_envs``), trains for ``--budget`` env steps (all envs together) and every
@@ -36,12 +36,12 @@ from typing import Any
 import numpy as np
 import torch
 import yaml
-from common import RESULTS, machine, print_table, write_json, zoo_entry
 from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.logger import configure
 from stable_baselines3.common.vec_env import VecNormalize
 
+from benchmarks.common import RESULTS, machine, print_table, write_json, zoo_entry
 from sb3_rpo import GIPPO, RPO, SAPO, SHAC, make_differentiable_vec_env
 
 ALGOS: dict[str, type] = {"rpo": RPO, "shac": SHAC, "ppo": PPO, "sapo": SAPO, "gippo": GIPPO}

@@ -1,16 +1,16 @@
 """Throughput and memory of the locomotion envs (Newton): env-steps/s forward and forward+backward, peak GPU memory.
 
-    python benchmarks/locomotion_throughput.py --device cuda:0                      # 64 / 1024 / 4096 envs
-    python benchmarks/locomotion_throughput.py --device cpu --num-envs 2 8 --horizon 4 --repeats 1 --tag cpu_smoke
+    python -m benchmarks.locomotion_throughput --device cuda:0                      # 64 / 1024 / 4096 envs
+    python -m benchmarks.locomotion_throughput --device cpu --num-envs 2 8 --horizon 4 --repeats 1 --tag cpu_smoke
 
 CUDA graphs (``graph_capture=True``) against the plain recompute path, Ant and Hopper, 4096 / 1024 / 64 envs, tile GEMM,
 then the dense GEMM path with graphs: about 4-5 minutes on one H100 once Warp's kernel cache is warm, and never more
 than the two time budgets (200 s + 60 s; a configuration that does not fit is skipped and says so, the most important
 ones come first)::
 
-    python benchmarks/locomotion_throughput.py --device cuda:0 --envs WarpAnt-v0 WarpHopper-v0 \
+    python -m benchmarks.locomotion_throughput --device cuda:0 --envs WarpAnt-v0 WarpHopper-v0 \
         --num-envs 4096 1024 64 --recompute on --cuda-graph both --repeats 2 --time-budget 200 --tag h100_graphs
-    python benchmarks/locomotion_throughput.py --device cuda:0 --envs WarpAnt-v0 WarpHopper-v0 \
+    python -m benchmarks.locomotion_throughput --device cuda:0 --envs WarpAnt-v0 WarpHopper-v0 \
         --num-envs 4096 64 --recompute on --cuda-graph on --gemm dense --repeats 1 --time-budget 60 \
         --tag h100_graphs_dense
 
@@ -41,7 +41,8 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from common import machine, print_table, step_windows, write_json
+
+from benchmarks.common import machine, print_table, step_windows, write_json
 
 ROBOTS = ("WarpHopper-v0", "WarpAnt-v0")
 #: the longest one configuration may take (a subprocess past it is killed and recorded as timed out)
@@ -138,7 +139,11 @@ def run_isolated(spec: dict[str, Any], timeout: float) -> dict[str, Any]:
     arguments += [spec["cuda_graph"], spec["gemm"], spec["check_finite"], spec["mass_matrix_interval"]]
     try:
         done = subprocess.run(
-            [sys.executable, __file__, "--worker", json.dumps(arguments)], capture_output=True, text=True, timeout=timeout
+            [sys.executable, "-m", "benchmarks.locomotion_throughput", "--worker", json.dumps(arguments)],
+            cwd=Path(__file__).resolve().parents[1],  # the repository root, where -m finds the package
+            capture_output=True,
+            text=True,
+            timeout=timeout,
         )
     except subprocess.TimeoutExpired:
         return {**head, "error": f"timed out after {timeout:.0f} s"}

@@ -1,7 +1,7 @@
 """Move the finished runs' per-update logs (SB3's ``progress*.csv``) under ``benchmarks/results/`` into one archive.
 
-    python benchmarks/pack_progress.py            # pack, then delete the loose files it packed
-    python benchmarks/pack_progress.py --keep     # pack, keep the loose files
+    python -m benchmarks.pack_progress            # pack, then delete the loose files it packed
+    python -m benchmarks.pack_progress --keep     # pack, keep the loose files
 
 The logs are most of the results' bytes (8.2 MB of 15 MB before they were packed) and compress threefold (to 2.6 MB); the
 readers (``study.py report``, ``proximal_summary.py``) find a run's packed logs where none lie beside it
@@ -20,7 +20,7 @@ import os
 import tarfile
 from pathlib import Path
 
-from common import PROGRESS_ARCHIVE, RESULTS, packed_progress
+from benchmarks.common import PROGRESS_ARCHIVE, RESULTS, packed_progress
 
 
 def _unfinished(run: Path) -> bool:

@@ -9,7 +9,7 @@ each launched module for the requested architectures at the block size the launc
 where Warp's loader looks for them on the GPU: ``<kernel cache>/<module id>/<module id>.sm<arch>.cubin``, with the
 same module hash (same Warp, same sources, same options).
 
-    python benchmarks/prebuild_cuda_kernels.py --arch 90 --cache-dir .gpu/cache/warp
+    python -m benchmarks.prebuild_cuda_kernels --arch 90 --cache-dir .gpu/cache/warp
     # on the GPU machine:  WARP_CACHE_PATH=$PWD/.gpu/cache/warp  (or wp.config.kernel_cache_dir)
 
 Modules a CUDA run uses but the CPU run does not (device-specific branches) still compile there, on first use.

@@ -1,7 +1,7 @@
 """Where a locomotion control step spends its time: per-kernel times of one step, forward and forward+backward.
 
-    python benchmarks/profile_step.py --device cpu --envs WarpAnt-v0 WarpHopper-v0 --num-envs 64
-    python benchmarks/profile_step.py --device cuda:0 --envs WarpAnt-v0 --num-envs 4096 --tag h100
+    python -m benchmarks.profile_step --device cpu --envs WarpAnt-v0 WarpHopper-v0 --num-envs 64
+    python -m benchmarks.profile_step --device cuda:0 --envs WarpAnt-v0 --num-envs 4096 --tag h100
 
 The step runs from the persistent buffers of :class:`~warp_envs.locomotion.graphs.GraphedStep` without capture (the
 same kernels, in the same order, as a graph replays), so that each launch can be timed:
@@ -27,7 +27,8 @@ from typing import Any
 
 import torch
 import warp as wp
-from common import machine, print_table, step_windows, write_json
+
+from benchmarks.common import machine, print_table, step_windows, write_json
 
 
 def _sync(device: torch.device) -> None:

@@ -1,6 +1,6 @@
 """Summary of the proximal-update study (``benchmarks/run_proximal_study.sh``): return and proximality per variant.
 
-    python benchmarks/proximal_summary.py [--results benchmarks/results/proximal] [--env WarpHopper-v0]
+    python -m benchmarks.proximal_summary [--results benchmarks/results/proximal] [--env WarpHopper-v0]
 
 For every variant folder and seed: the last evaluation return and the mean of the last 3 evaluations (the report's
 "final return"), and over the run's iterations (SB3's ``progress.csv``) the median of ``train/kl`` (KL(pi_old || pi)
@@ -17,7 +17,8 @@ import json
 from pathlib import Path
 
 import numpy as np
-from common import RESULTS, machine, print_table, progress_texts, write_json
+
+from benchmarks.common import RESULTS, machine, print_table, progress_texts, write_json
 
 FINAL_EVALUATIONS = 3
 

@@ -20,7 +20,7 @@ mkdir -p "$runs"
 # its own process group, so that the time limit stops the runs it started too (a run stopped between two evaluations
 # resumes from the earlier one)
 log="$out/study_run_$figure.txt"
-setsid python3 benchmarks/study.py run "$figure" --jobs "${JOBS:-15}" --results "$runs/study" "$@" > "$log" 2>&1 &
+setsid python3 -m benchmarks.study run "$figure" --jobs "${JOBS:-15}" --results "$runs/study" "$@" > "$log" 2>&1 &
 study=$!
 (sleep "${LIMIT_S:-530}"; kill -INT -- -"$study"; sleep 5; kill -KILL -- -"$study") 2> /dev/null &
 watchdog=$!

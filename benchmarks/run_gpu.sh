@@ -34,24 +34,24 @@ if [ -f .gpu/b/warp-cache-sm90.tar.xz ]; then
     echo "prebuilt kernel cache unpacked" >> "$log"
 fi
 # 1. Warm Warp's kernel cache (Newton's Featherstone, the GEMM paths, graphs): nothing here is timed.
-timeout 170 python benchmarks/profile_step.py --device cuda:0 --envs WarpAnt-v0 WarpHopper-v0 --num-envs 64 \
+timeout 170 python -m benchmarks.profile_step --device cuda:0 --envs WarpAnt-v0 WarpHopper-v0 --num-envs 64 \
     --gemm ${GEMMS:-tile} --horizon 2 --repeats 1 --tag warmup > /tmp/warmup.txt 2>&1
 echo "warm-up rc=$? ($(grep -c '(compiled)' /tmp/warmup.txt) modules compiled, $(grep -c '(cached)' /tmp/warmup.txt) loaded from the cache)" >> "$log"
 grep "(compiled)" /tmp/warmup.txt | head -n 20 >> "$log"
 [ "${SKIP_TESTS:-0}" != 1 ] && [ "${TESTS_FIRST:-0}" = 1 ] && gpu_tests
 # 2. Per-kernel times of one step (where the time goes) at 4096 envs.
-[ "${PROFILE:-1}" = 1 ] && timeout 70 python benchmarks/profile_step.py --device cuda:0 --envs WarpAnt-v0 WarpHopper-v0 --num-envs 4096 \
+[ "${PROFILE:-1}" = 1 ] && timeout 70 python -m benchmarks.profile_step --device cuda:0 --envs WarpAnt-v0 WarpHopper-v0 --num-envs 4096 \
     --gemm ${GEMMS:-tile} --horizon 8 --tag "$tag" > "$out/profile.txt" 2>&1
 echo "profile rc=$?" >> "$log"
 cp benchmarks/results/profile_step_"$tag".json "$out/" 2>/dev/null
 # 3. Throughput with and without graphs (writes locomotion_throughput_$tag.json into $out).
-[ "${THROUGHPUT:-1}" = 1 ] && timeout 130 python benchmarks/locomotion_throughput.py --device cuda:0 --envs WarpAnt-v0 WarpHopper-v0 \
+[ "${THROUGHPUT:-1}" = 1 ] && timeout 130 python -m benchmarks.locomotion_throughput --device cuda:0 --envs WarpAnt-v0 WarpHopper-v0 \
     --num-envs 4096 64 --recompute on --graphs both --repeats 2 --time-budget 120 --tag "$tag" \
     --out-dir "$out" > "$out/bench.txt" 2>&1
 echo "throughput rc=$?" >> "$log"
 # 4. Training speed and dR/du statistics: RPO on Ant, 4096 envs, graphs on, for TRAIN_SECONDS.
 if [ "${TRAIN_SECONDS:-90}" -gt 0 ]; then
-    timeout "${TRAIN_SECONDS:-90}" python benchmarks/locomotion_learning.py --env WarpAnt-v0 --algo rpo --device cuda:0 \
+    timeout "${TRAIN_SECONDS:-90}" python -m benchmarks.locomotion_learning --env WarpAnt-v0 --algo rpo --device cuda:0 \
         --n-envs 4096 --budget 20000000 --eval-every 2000000 --eval-episodes 64 --results /tmp/gpu_runs > /tmp/train.txt 2>&1
     echo "training rc=$?" >> "$log"
     grep -v '^Module\|^Warp \|^   ' /tmp/train.txt | tail -n 20 >> "$log"
@@ -67,10 +67,10 @@ if [ "${TRAINING_SPEED:-0}" = 1 ]; then
         cp .gpu/old/benchmarks/results/training_speed_old_code.json "$out/" 2>/dev/null
         grep "^|" "$out/training_speed_old.txt" >> "$log"
     fi
-    timeout 100 python benchmarks/training_speed.py --device cuda:0 --envs WarpPendulum-v0 --num-envs 4096 1024 16384 \
+    timeout 100 python -m benchmarks.training_speed --device cuda:0 --envs WarpPendulum-v0 --num-envs 4096 1024 16384 \
         --iterations 3 --time-budget 80 --tag gpu_pendulum --out-dir "$out" > "$out/training_speed.txt" 2>&1
     echo "training speed (Pendulum) rc=$?" >> "$log"
-    timeout 120 python benchmarks/training_speed.py --device cuda:0 --envs WarpAnt-v0 --num-envs 4096 1024 \
+    timeout 120 python -m benchmarks.training_speed --device cuda:0 --envs WarpAnt-v0 --num-envs 4096 1024 \
         --iterations 2 --time-budget 90 --tag gpu_ant --out-dir "$out" >> "$out/training_speed.txt" 2>&1
     echo "training speed (Ant) rc=$?" >> "$log"
     grep "^|" "$out/training_speed.txt" >> "$log"

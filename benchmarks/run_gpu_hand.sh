@@ -25,7 +25,7 @@ nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv > "$out/gpu
 runs=$HOME/device-study/hand_cuda
 mkdir -p "$runs"
 # shellcheck disable=SC2086  # SEEDS is a list
-setsid python3 benchmarks/study.py run hand --device cuda:0 --jobs 3 --seeds ${SEEDS:-0} --budget-scale "${SCALE:-16}" \
+setsid python3 -m benchmarks.study run hand --device cuda:0 --jobs 3 --seeds ${SEEDS:-0} --budget-scale "${SCALE:-16}" \
     --results "$runs/study" > "$out/study_run_hand.txt" 2>&1 &
 study=$!
 (sleep "${LIMIT_S:-540}"; kill -INT -- -"$study"; sleep 5; kill -KILL -- -"$study") 2> /dev/null &
@@ -33,7 +33,7 @@ watchdog=$!
 for envs in 64 1024; do
     horizons=(1 2 4 8 16)
     [ "$envs" = 1024 ] && horizons=(1)
-    python3 benchmarks/hand_reorient.py --device cuda:0 --num-envs "$envs" --horizons "${horizons[@]}" \
+    python3 -m benchmarks.hand_reorient --device cuda:0 --num-envs "$envs" --horizons "${horizons[@]}" \
         > "$out/hand_reorient_$envs.txt" 2>&1
     cp "benchmarks/results/hand_reorient_cuda_$envs.json" "$out/" 2> /dev/null
 done

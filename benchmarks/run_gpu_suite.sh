@@ -31,7 +31,7 @@ if [ "${SKIP_TESTS:-0}" != 1 ]; then
 fi
 limit=$((${LIMIT_S:-540} - ($(date +%s) - began)))
 # shellcheck disable=SC2086  # SEEDS is a list
-python benchmarks/gpu_suite.py --figure "${FIGURE:-suite_gpu}" --device cuda:0 --jobs "${JOBS:-12}" --seeds ${SEEDS:-0} \
+python -m benchmarks.gpu_suite --figure "${FIGURE:-suite_gpu}" --device cuda:0 --jobs "${JOBS:-12}" --seeds ${SEEDS:-0} \
     --limit-s "$limit" --state-in .gpu/suite/suite_state.tgz --state-out "$out/suite_state.tgz" --work "$HOME/device-study" \
     > "$out/suite.txt" 2>&1
 echo "suite: rc=$? after $(($(date +%s) - began)) s" >> "$out/gpu.txt"

@@ -11,7 +11,7 @@ run() {  # variant algo seed [KEY=VALUE...]
     local variant=$1 algo=$2 seed=$3
     shift 3
     mkdir -p "$out/$variant"
-    python benchmarks/locomotion_learning.py "${common[@]}" --algo "$algo" --seed "$seed" --results "$out/$variant" \
+    python -m benchmarks.locomotion_learning "${common[@]}" --algo "$algo" --seed "$seed" --results "$out/$variant" \
         ${1:+--set "$@"} > "$out/$variant/${algo}_seed${seed}.log" 2>&1
 }
 for seed in 0 1; do

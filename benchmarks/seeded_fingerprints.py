@@ -1,7 +1,7 @@
 """Do seeded runs give the same weights as at another commit? The check a refactor that must not change results passes.
 
-    python benchmarks/seeded_fingerprints.py --against e0875f1          # this tree against that commit
-    python benchmarks/seeded_fingerprints.py                            # this tree only: the fingerprints
+    python -m benchmarks.seeded_fingerprints --against e0875f1          # this tree against that commit
+    python -m benchmarks.seeded_fingerprints                            # this tree only: the fingerprints
 
 Each row trains RPO (dR/du divided by its RMS, as the robots' entries), SHAC and SAPO for a few windows from seed 0 on
 ``WarpPendulum-v0`` and ``WarpHopper-v0`` (16 envs, 16-step windows, a 64-64 network, one thread) and hashes the final
@@ -76,7 +76,7 @@ def main() -> None:
     for key, value in mine.items():
         other = f" {theirs[key]} | {'yes' if theirs[key] == value else 'NO'} |" if theirs else ""
         print(f"| {key} | {value} |{other}")
-    from common import machine, write_json
+    from benchmarks.common import machine, write_json
 
     same = all(theirs[key] == value for key, value in mine.items()) if theirs else None
     payload = {"machine": machine(), "runs": [list(run) for run in RUNS], "this_tree": mine, "against": args.against}

@@ -1,10 +1,10 @@
 """The comparison study: RPO against SHAC, SAPO and PPO, its stability and its ablations, one command per figure.
 
-    python benchmarks/study.py run classic [--seeds 0 1 ...] [--jobs 2] [--dry-run]   # train what is not finished
-    python benchmarks/study.py report classic                                           # tables, JSON, plots
-    python benchmarks/study.py run stability && python benchmarks/study.py report stability
-    python benchmarks/study.py run ablation && python benchmarks/study.py report ablation
-    python benchmarks/study.py random classic          # random-policy returns under the evaluation protocol
+    python -m benchmarks.study run classic [--seeds 0 1 ...] [--jobs 2] [--dry-run]   # train what is not finished
+    python -m benchmarks.study report classic                                           # tables, JSON, plots
+    python -m benchmarks.study run stability && python -m benchmarks.study report stability
+    python -m benchmarks.study run ablation && python -m benchmarks.study report ablation
+    python -m benchmarks.study random classic          # random-policy returns under the evaluation protocol
 
 Figures (:data:`FIGURES`; a figure is a set of envs, each with its default seeds, and of variants, each an algorithm
 with its ``hyperparams/<algo>.yml`` entry and optional ``--set`` overrides):
@@ -65,8 +65,9 @@ from typing import Any
 
 import numpy as np
 import yaml
-from common import RESULTS, machine, print_table, progress_texts, zoo_entry
-from locomotion_learning import ALGOS, FINAL_EVALUATIONS, final_return, steps_to_target
+
+from benchmarks.common import RESULTS, machine, print_table, progress_texts, zoo_entry
+from benchmarks.locomotion_learning import ALGOS, FINAL_EVALUATIONS, final_return, steps_to_target
 
 ROOT = Path(__file__).resolve().parents[1]
 #: where ``run`` puts the runs (``--results``)
@@ -415,8 +416,9 @@ class Job:
         return self.folder.with_name(self.folder.name + ".log")
 
     def command(self) -> list[str]:
+        """The run's command line; it runs in the repository root (:func:`_execute`), where ``-m`` finds the package."""
         command = [
-            sys.executable, str(ROOT / "benchmarks" / "locomotion_learning.py"), "--env", self.env_id,
+            sys.executable, "-m", "benchmarks.locomotion_learning", "--env", self.env_id,
             "--algo", self.variant.algo, "--seed", str(self.seed), "--budget", str(self.proto.budget),
             "--eval-every", str(self.proto.eval_every), "--eval-episodes", str(self.proto.eval_episodes),
             "--threads", "1", "--results", str(self.results),
@@ -591,7 +593,8 @@ class RandomPolicy:
 def random_returns(args: argparse.Namespace) -> None:
     """Print each env's random-policy return under the study's evaluation (its episodes, the start states of each seed)."""
     import gymnasium
-    from locomotion_learning import evaluate
+
+    from benchmarks.locomotion_learning import evaluate
 
     figure = FIGURES[args.figure]
     envs, _ = selected(figure, args.envs, None)

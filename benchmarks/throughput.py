@@ -2,8 +2,8 @@
 
 Also the time of one batched step (ms/step), which at small batches is the host's overhead per step.
 
-    python benchmarks/throughput.py --device cpu --num-envs 1 64 1024 4096
-    python benchmarks/throughput.py --device cuda:0 --num-envs 4096 65536 --tag gpu
+    python -m benchmarks.throughput --device cpu --num-envs 1 64 1024 4096
+    python -m benchmarks.throughput --device cuda:0 --num-envs 4096 65536 --tag gpu
 
 Writes ``benchmarks/results/throughput_<tag>.json`` and ``.png``.
 """
@@ -15,9 +15,9 @@ import time
 
 import gymnasium
 import torch
-from common import RESULTS, machine, print_table, step_windows, write_json
 
 import warp_envs  # noqa: F401  (registers the envs)
+from benchmarks.common import RESULTS, machine, print_table, step_windows, write_json
 
 CLASSIC = ("WarpPendulum-v0", "WarpCartPoleSwingUp-v0", "WarpAcrobotSwingUp-v0")
 

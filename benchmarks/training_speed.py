@@ -1,7 +1,7 @@
 """Training speed of RPO and SHAC: seconds per iteration, and where they go (window, policy epochs, critic, other).
 
-    python benchmarks/training_speed.py --device cpu --envs WarpPendulum-v0 --num-envs 64 256
-    python benchmarks/training_speed.py --device cuda:0 --envs WarpPendulum-v0 WarpAnt-v0 --num-envs 1024 4096 16384 --tag gpu
+    python -m benchmarks.training_speed --device cpu --envs WarpPendulum-v0 --num-envs 64 256
+    python -m benchmarks.training_speed --device cuda:0 --envs WarpPendulum-v0 WarpAnt-v0 --num-envs 1024 4096 16384 --tag gpu
 
 Each row is timed twice, on the same model after a warm-up iteration:
 
@@ -29,8 +29,8 @@ from collections.abc import Callable
 from pathlib import Path
 
 import torch
-from common import machine, print_table, write_json
 
+from benchmarks.common import machine, print_table, write_json
 from sb3_rpo import RPO, SHAC
 
 PHASES = {"window": "collect_rollouts", "policy epochs": "_train_actor", "critic": "_train_critic"}

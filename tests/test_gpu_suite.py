@@ -1,9 +1,10 @@
-"""benchmarks/gpu_suite.py carries a study's runs across machines that last one call: stopped on one machine, packed,
+"""benchmarks.gpu_suite carries a study's runs across machines that last one call: stopped on one machine, packed,
 unpacked on a fresh one, they go on from their checkpoints to the end. Two "machines" here are two empty folders on
 the CPU, the figure a small part of the classic one (RPO on Pendulum, a quarter of its budget)."""
 
 from __future__ import annotations
 
+import importlib
 import json
 import signal
 import subprocess
@@ -11,21 +12,29 @@ import sys
 import tarfile
 import time
 from pathlib import Path
+from types import ModuleType
 
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-SCRIPT = ROOT / "benchmarks" / "gpu_suite.py"
 RUN = Path("classic", "rpo", "WarpPendulum-v0", "rpo_seed0")
 STUDY_ARGS = ["--envs", "WarpPendulum-v0", "--variants", "rpo", "--seeds", "0", "--jobs", "1", "--budget-scale", "0.25"]
 
 
 def _call(work: Path, state_in: Path | None, state_out: Path) -> subprocess.Popen:
-    command = [sys.executable, str(SCRIPT), "--figure", "classic", "--work", str(work), "--state-out", str(state_out)]
-    command += ["--limit-s", "600", "--grace-s", "60", *STUDY_ARGS]
+    command = [sys.executable, "-m", "benchmarks.gpu_suite", "--figure", "classic", "--work", str(work), "--state-out"]
+    command += [str(state_out), "--limit-s", "600", "--grace-s", "60", *STUDY_ARGS]
     if state_in is not None:
         command += ["--state-in", str(state_in)]
-    return subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    # from the repository root, where -m finds the benchmarks package
+    return subprocess.Popen(command, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+def _benchmark(name: str) -> ModuleType:
+    """``benchmarks.<name>``, imported from this checkout (a bare ``pytest`` puts ``tests/`` on ``sys.path``, not the root)."""
+    if str(ROOT) not in sys.path:
+        sys.path.insert(0, str(ROOT))
+    return importlib.import_module(f"benchmarks.{name}")
 
 
 def _curve(path: Path) -> dict | None:
@@ -80,7 +89,7 @@ def test_runs_stopped_on_one_machine_finish_on_another(tmp_path: Path) -> None:
     assert len(steps) > len(stopped["curve"])
     # its log, carried along, shows one sitting per machine
     log = (machine_b / RUN.parent / "rpo_seed0.log").read_text().splitlines()
-    assert sum(line.startswith("# ") and "locomotion_learning.py" in line for line in log) == 2
+    assert sum(line.startswith("# ") and "benchmarks.locomotion_learning" in line for line in log) == 2
 
     # a finished run travels without its model files
     packed = _members(state_b)
@@ -89,11 +98,7 @@ def test_runs_stopped_on_one_machine_finish_on_another(tmp_path: Path) -> None:
 
 
 def test_an_archive_over_its_limit_is_split_by_env_and_unpacked_whole(tmp_path: Path) -> None:
-    sys.path.insert(0, str(SCRIPT.parent))
-    try:
-        import gpu_suite
-    finally:
-        sys.path.remove(str(SCRIPT.parent))
+    gpu_suite = _benchmark("gpu_suite")
     work, elsewhere = tmp_path / "work", tmp_path / "elsewhere"
     generator = __import__("numpy").random.default_rng(0)
     written = {}

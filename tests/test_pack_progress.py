@@ -1,4 +1,4 @@
-"""benchmarks/pack_progress.py moves finished runs' per-update logs into one archive, and the readers find them there
+"""benchmarks.pack_progress moves finished runs' per-update logs into one archive, and the readers find them there
 (common.progress_texts): the same texts as the loose files, none of an unfinished run (it is still writing its log)."""
 
 from __future__ import annotations
@@ -9,17 +9,15 @@ from pathlib import Path
 
 import pytest
 
-BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
+ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture
 def modules(tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
-    sys.path.insert(0, str(BENCHMARKS))
-    try:
-        import common
-        import pack_progress
-    finally:
-        sys.path.remove(str(BENCHMARKS))
+    if str(ROOT) not in sys.path:  # a bare ``pytest`` puts ``tests/`` on ``sys.path``, not the root
+        sys.path.insert(0, str(ROOT))
+    from benchmarks import common, pack_progress
+
     results = tmp_path / "results"
     for module in (common, pack_progress):
         monkeypatch.setattr(module, "RESULTS", results)
