@@ -272,7 +272,7 @@ def test_humanoid_falls_terminates_and_autoresets():
             if terminated[0]:
                 break
     assert terminated[0], "a passive humanoid collapses"
-    assert info["final_obs"][0, 0] < HumanoidVectorEnv.termination_height
+    assert info["final_obs"][0, 0] < env.termination_height
     torch.testing.assert_close(obs[0], env.observe(env.rest_state()[None])[0])
 
 
@@ -325,7 +325,7 @@ def test_quadruped_rest_stance_is_symmetric_and_it_terminates_on_its_back():
             _, _, terminated, _, info = env.step(torch.zeros(1, 12))
             if terminated[0]:
                 break
-    assert terminated[0] and info["final_obs"][0, 0] < QuadrupedVectorEnv.termination_height
+    assert terminated[0] and info["final_obs"][0, 0] < env.termination_height
 
 
 def _rotate(quaternion: torch.Tensor, vector: torch.Tensor) -> torch.Tensor:

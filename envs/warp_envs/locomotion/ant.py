@@ -2,42 +2,24 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import torch
 from gymnasium import spaces
 
-from warp_envs.kernels.locomotion import ant_reward, floating_base_observe
-from warp_envs.locomotion.base import LocomotionVectorEnv, joint_state_names, newton
-from warp_envs.rendering import free_joint_to_mujoco, import_mujoco
+from warp_envs.kernels.locomotion import ant_reward
+from warp_envs.locomotion.base import SimulationOptions, joint_state_names, newton
+from warp_envs.locomotion.floating_base import FloatingBaseVectorEnv
+from warp_envs.rendering import import_mujoco
 from warp_envs.single_env import WarpSingleEnv
+
+if TYPE_CHECKING:
+    from typing_extensions import Unpack
 
 _LEGS = ("hip_1", "ankle_1", "hip_2", "ankle_2", "hip_3", "ankle_3", "hip_4", "ankle_4")
 
 
-def quat_mul(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """Hamilton product of ``(..., 4)`` quaternions stored ``(x, y, z, w)`` (Warp's and DFlex's order)."""
-    ax, ay, az, aw = a.unbind(-1)
-    bx, by, bz, bw = b.unbind(-1)
-    return torch.stack(
-        (
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-            aw * bw - ax * bx - ay * by - az * bz,
-        ),
-        dim=-1,
-    )
-
-
-def quat_from_angle_axis(angle: torch.Tensor, axis: torch.Tensor) -> torch.Tensor:
-    """:return: ``(..., 4)`` ``(x, y, z, w)`` rotations by ``angle`` about the unit ``axis``"""
-    half = 0.5 * angle[..., None]
-    return torch.cat((axis * torch.sin(half), torch.cos(half)), dim=-1)
-
-
-class AntVectorEnv(LocomotionVectorEnv):
+class AntVectorEnv(FloatingBaseVectorEnv):
     """The DFlex Ant task: a four-legged robot rewarded for running towards a far target along +x.
 
     - Model: Newton's bundled ``nv_ant.xml`` (DFlex's ant model: torso + 4 x (hip, ankle)) with DFlex's density
@@ -55,6 +37,8 @@ class AntVectorEnv(LocomotionVectorEnv):
       ``stochastic_init`` noise: position +-0.1, a rotation of up to pi/24 about a random axis, joints +-0.2,
       velocities +-0.25 (uniform).
 
+    The numbers above are DFlex's, the defaults of the task's arguments below.
+
     Deviations from DFlex: z is up (DFlex was y-up, so its quaternion observation held the fixed rotation to y-up;
     ours is the identity at rest); the physics is Newton's Featherstone with contacts detected once per control step;
     the free joint has no armature (DFlex's loader added 0.05 to every dof); Newton's penalty contact differs in detail;
@@ -63,21 +47,21 @@ class AntVectorEnv(LocomotionVectorEnv):
     (random and trained policies, 64 envs; ``docs/locomotion.md``); at 24 the largest was 35 (median 0.7).
 
     :param num_envs: number of ants simulated together
-    :param device: ``"cpu"`` or ``"cuda:N"``
-    :param dtype: ``torch.float32`` (Newton is float32 only)
-    :param max_episode_steps: time limit; ``None`` for no limit
-    :param autoreset: whether finished envs restart inside ``step``
-    :param check_finite: whether ``step`` raises on non-finite actions
-    :param recompute: step-level recompute of the physics in the backward pass (saves the tape's memory); ``None``:
-        on when ``graph_capture`` is
-    :param stochastic_init: whether initial states get DFlex's noise
-    :param substeps: physics substeps per control step (default 24; DFlex: 16, whose gradients explode here)
-    :param use_tile_gemm: whether Featherstone's mass matrix uses Warp's tile kernels
-    :param action_strength: torque [N m] per unit action (DFlex: 200)
-    :param graph_capture: replay each control step from captured graphs (CUDA graphs, or Warp's CPU graphs);
-        ``None``: on unless ``recompute=False``
-    :param mass_matrix_interval: substeps between assemblies of the mass matrix (1: every substep, as DFlex)
-    :param render_mode: ``None``, ``"rgb_array"`` or ``"human"``: drawn by MuJoCo from the model file (``render`` extra)
+    :param action_strength: torque [N m] per unit action on each of the eight hinges (DFlex: 200)
+    :param termination_height: torso height [m] below which the episode ends; the reward's height term is the height
+        above it (DFlex: 0.27)
+    :param up_weight: weight of ``up`` in the reward (DFlex: 0.1)
+    :param heading_weight: weight of ``heading`` in the reward (DFlex: 1)
+    :param action_penalty: weight of ``|a|^2`` in the reward (DFlex: 0, none)
+    :param target_x: x [m] of the target that ``heading`` points to (DFlex: 10000, far ahead)
+    :param reset_position_noise: half-width of the uniform noise on the torso's position at reset [m] (DFlex: 0.1)
+    :param reset_tilt_noise: largest angle [rad] of the torso's random rotation at reset (DFlex: pi / 24)
+    :param reset_joint_noise: half-width of the uniform noise on the joint angles at reset [rad] (DFlex: 0.2)
+    :param reset_velocity_noise: half-width of the uniform initial velocities (DFlex: 0.25)
+    :param stochastic_init: whether initial states get the reset noise; otherwise every episode starts at rest
+    :param max_episode_steps: time limit in control steps (DFlex: 1000); ``None`` for no limit
+    :param simulation_kwargs: the simulator's options (:class:`~warp_envs.locomotion.base.SimulationOptions`; here
+        ``substeps`` defaults to 24, see above), documented on :class:`~warp_envs.locomotion.base.LocomotionVectorEnv`
     """
 
     state_names = joint_state_names(
@@ -85,54 +69,50 @@ class AntVectorEnv(LocomotionVectorEnv):
         ("vx", "vy", "vz", "wx", "wy", "wz", *(f"{name}_dot" for name in _LEGS)),
         _LEGS,
     )
-    stores_previous_action = True
     actuated_dofs = tuple(range(6, 14))
     render_camera = {"distance": 5.0, "elevation": -25.0, "lookat_height": 0.4}
     # DFlex's 16 substeps make the step's derivative unstable through contact (see the class docstring)
     default_substeps = 24
     rest_joint_angles = (0.0, 1.0, 0.0, -1.0, 0.0, -1.0, 0.0, 1.0)
     start_height = 0.75
-    termination_height = 0.27
-    joint_vel_obs_scale = 0.1
-    target_x = 10000.0
     density = 1000.0
 
     def __init__(
         self,
         num_envs: int = 1,
-        device: str | torch.device = "cpu",
-        dtype: torch.dtype = torch.float32,
-        max_episode_steps: int | None = 1000,
-        autoreset: bool = True,
-        check_finite: bool = True,
-        recompute: bool | None = None,
-        stochastic_init: bool = True,
-        substeps: int | None = None,
-        use_tile_gemm: bool = True,
+        *,
         action_strength: float = 200.0,
-        graph_capture: bool | None = None,
-        mass_matrix_interval: int = 1,
-        render_mode: str | None = None,
+        termination_height: float = 0.27,
+        up_weight: float = 0.1,
+        heading_weight: float = 1.0,
+        action_penalty: float = 0.0,
+        target_x: float = 10000.0,
+        reset_position_noise: float = 0.1,
+        reset_tilt_noise: float = np.pi / 24.0,
+        reset_joint_noise: float = 0.2,
+        reset_velocity_noise: float = 0.25,
+        stochastic_init: bool = True,
+        max_episode_steps: int | None = 1000,
+        **simulation_kwargs: Unpack[SimulationOptions],
     ) -> None:
         self.action_strength = float(action_strength)
+        self.termination_height = float(termination_height)
+        self.up_weight = float(up_weight)
+        self.heading_weight = float(heading_weight)
+        self.action_penalty = float(action_penalty)
+        self.target_x = float(target_x)
         super().__init__(
-            num_envs=num_envs,
-            device=device,
-            dtype=dtype,
-            max_episode_steps=max_episode_steps,
-            autoreset=autoreset,
-            check_finite=check_finite,
-            recompute=recompute,
-            stochastic_init=stochastic_init,
-            substeps=substeps,
-            use_tile_gemm=use_tile_gemm,
-            single_observation_space=spaces.Box(-np.inf, np.inf, shape=(37,), dtype=np.float32),
-            single_action_space=spaces.Box(-1.0, 1.0, shape=(8,), dtype=np.float32),
-            graph_capture=graph_capture,
-            mass_matrix_interval=mass_matrix_interval,
-            render_mode=render_mode,
+            num_envs,
+            spaces.Box(-np.inf, np.inf, shape=(37,), dtype=np.float32),
+            spaces.Box(-1.0, 1.0, shape=(8,), dtype=np.float32),
+            max_episode_steps,
+            stochastic_init,
+            reset_position_noise,
+            reset_tilt_noise,
+            reset_joint_noise,
+            reset_velocity_noise,
+            **simulation_kwargs,
         )
-        self._up_index = 11 + 2 * (self.coord_count - 7)
 
     def build_robot(self) -> newton.ModelBuilder:
         import newton.examples  # the bundled assets; imported here so that only Ant pays for it
@@ -154,18 +134,20 @@ class AntVectorEnv(LocomotionVectorEnv):
     def action_gains(self) -> list[float]:
         return [self.action_strength] * 8
 
-    def launch_observe(self, state, obs) -> None:
-        self.launch_obs_kernel(
-            floating_base_observe,
-            state.shape[0],
-            [state, self.coord_count, self.dof_count, self.act_dim, float(self.joint_vel_obs_scale), float(self.target_x)],
-            obs,
-        )
-
     def launch_task(self, obs, action, bad, reward, terminated) -> None:
         self.launch(
             ant_reward,
-            [obs, action, bad, self.act_dim, self._up_index, float(self.termination_height), 0.1, 1.0, 0.0],
+            [
+                obs,
+                action,
+                bad,
+                self.act_dim,
+                self._up_index,
+                float(self.termination_height),
+                float(self.up_weight),
+                float(self.heading_weight),
+                float(self.action_penalty),
+            ],
             [reward, terminated],
         )
 
@@ -174,25 +156,6 @@ class AntVectorEnv(LocomotionVectorEnv):
 
         # The file's density is left as it is: drawing reads only its geometry.
         return import_mujoco().MjSpec.from_file(newton.examples.get_asset("nv_ant.xml"))
-
-    def mujoco_qpos(self, joint_q: np.ndarray) -> np.ndarray:
-        return free_joint_to_mujoco(joint_q)
-
-    def sample_initial_state(self, num: int, generator: torch.Generator) -> torch.Tensor:
-        state = self.rest_state().expand(num, -1).clone()
-        if self.stochastic_init:
-            coords = self.coord_count
-            unit = self.uniform(num, [-1.0] * 7, [1.0] * 7, generator)
-            state[:, 0:3] += 0.1 * unit[:, 0:3]
-            angle = 0.5 * unit[:, 3] * np.pi / 12.0
-            axis = torch.nn.functional.normalize(0.5 * unit[:, 4:7], dim=-1)
-            state[:, 3:7] = quat_mul(state[:, 3:7], quat_from_angle_axis(angle, axis))
-            joints = self.uniform(num, [-0.2] * 8, [0.2] * 8, generator)
-            state[:, 7:coords] += joints
-            state[:, coords : coords + self.dof_count] = self.uniform(
-                num, [-0.25] * self.dof_count, [0.25] * self.dof_count, generator
-            )
-        return state
 
 
 class AntEnv(WarpSingleEnv):

@@ -26,7 +26,7 @@ from __future__ import annotations
 import copy
 import warnings
 from collections.abc import Sequence
-from typing import Any, ClassVar
+from typing import Any, ClassVar, TypedDict
 
 import numpy as np
 import torch
@@ -230,6 +230,25 @@ class StepBuffers:
         self.joint_target = joint_target
 
 
+class SimulationOptions(TypedDict, total=False):
+    """The simulator's options: the keyword arguments every robot's constructor takes as ``**simulation_kwargs`` and
+    hands on to :class:`LocomotionVectorEnv`, which documents them (their defaults are its constructor's).
+
+    Beside them a robot's constructor has ``num_envs`` and its task's own arguments.
+    """
+
+    device: str | torch.device
+    dtype: torch.dtype
+    autoreset: bool
+    check_finite: bool
+    recompute: bool | None
+    substeps: int | None
+    use_tile_gemm: bool
+    graph_capture: bool | None
+    mass_matrix_interval: int
+    render_mode: str | None
+
+
 class LocomotionVectorEnv(WarpVectorEnv):
     """A robot on a ground plane, ``num_envs`` copies simulated together by Newton's Featherstone solver.
 
@@ -241,34 +260,41 @@ class LocomotionVectorEnv(WarpVectorEnv):
     references), a step without reuses scratch buffers.
 
     A subclass supplies the robot (:meth:`build_robot`), its actuated dofs and gains, its observation
-    (:meth:`launch_observe`), reward and termination (:meth:`launch_task`) and its initial states.
+    (:meth:`launch_observe`), reward and termination (:meth:`launch_task`) and its initial states. Its constructor
+    takes its task's parameters (reward weights, termination thresholds, reset noise, ...) as explicit arguments and
+    hands everything else, the simulator's options (:class:`SimulationOptions`), on to this constructor unchanged as
+    ``**simulation_kwargs``: they are documented here once, for every robot.
 
     An env whose simulation produces a NaN or an infinity keeps its pre-step state, gets reward 0 and is terminated
     (so autoreset restarts it); the gradient of such a step is not meaningful.
 
     :param num_envs: number of robots simulated together
+    :param single_observation_space: observation space of one env (set by the subclass)
+    :param single_action_space: action space of one env (set by the subclass)
+    :param max_episode_steps: time limit in control steps (set by the subclass: its task's); ``None`` for no limit
+    :param stochastic_init: whether initial states are randomised (:meth:`sample_initial_state`, as DFlex's
+        ``stochastic_init``); otherwise every episode starts from the robot's rest pose (set by the subclass)
+
+    The simulator's options, the same for every robot (keyword arguments; :class:`SimulationOptions`):
+
     :param device: ``"cpu"`` or ``"cuda:N"``
     :param dtype: only ``torch.float32``: Newton simulates in float32
-    :param max_episode_steps: time limit (1000 as in DFlex); ``None`` for no limit
     :param autoreset: whether finished envs restart inside ``step``
     :param check_finite: whether ``step`` raises on non-finite actions
     :param recompute: step-level recompute: keep only each step's inputs and re-run the step on a tape just before its
         backward. Needed for long windows with many envs (a recorded Ant step holds ~0.63 MB per env until its backward).
         ``None`` (default): on when ``graph_capture`` is; ``False`` keeps every step's tape and turns graphs off
-    :param stochastic_init: whether initial states are randomised as in DFlex's ``stochastic_init``; otherwise every
-        episode starts from the robot's rest pose
-    :param substeps: physics substeps per control step; ``None`` for the robot's default
+    :param substeps: physics substeps per control step; ``None`` (default) for the robot's
+        (:attr:`default_substeps`)
     :param use_tile_gemm: whether Featherstone assembles and factorises its mass matrix with Warp's tile kernels
-    :param mass_matrix_interval: assemble and factorise the mass matrix every this many substeps (1, the default, as
-        DFlex: every substep); larger values reuse it within the control step, a faster approximation
-        (``docs/locomotion.md`` has the measured speed and trajectory differences)
-    :param single_observation_space: observation space of one env (set by the subclass)
-    :param single_action_space: action space of one env (set by the subclass)
     :param graph_capture: run each control step from two captured graphs in one set of persistent buffers (the
         forward step without a tape; the step re-run on a tape with its backward), captured on first use
         (:mod:`warp_envs.locomotion.graphs`): CUDA graphs on a GPU, Warp's CPU graphs on the CPU. Needs recompute.
         ``None`` (default): on unless ``recompute=False``. Where a capture fails the env warns once and runs the same
         kernels without graphs
+    :param mass_matrix_interval: assemble and factorise the mass matrix every this many substeps (1, the default, as
+        DFlex: every substep); larger values reuse it within the control step, a faster approximation
+        (``docs/locomotion.md`` has the measured speed and trajectory differences)
     :param render_mode: ``None``, ``"rgb_array"`` or ``"human"``: the robot's model file drawn by MuJoCo's offscreen
         renderer from :meth:`get_state`, a camera following it from the side (the ``render`` extra; frame size:
         :meth:`set_render_size`, 480 x 480 by default as Gymnasium's MuJoCo envs)
@@ -301,17 +327,18 @@ class LocomotionVectorEnv(WarpVectorEnv):
     def __init__(
         self,
         num_envs: int,
-        device: str | torch.device,
-        dtype: torch.dtype,
-        max_episode_steps: int | None,
-        autoreset: bool,
-        check_finite: bool,
-        recompute: bool,
-        stochastic_init: bool,
-        substeps: int | None,
-        use_tile_gemm: bool,
         single_observation_space: spaces.Box,
         single_action_space: spaces.Box,
+        max_episode_steps: int | None,
+        stochastic_init: bool,
+        *,
+        device: str | torch.device = "cpu",
+        dtype: torch.dtype = torch.float32,
+        autoreset: bool = True,
+        check_finite: bool = True,
+        recompute: bool | None = None,
+        substeps: int | None = None,
+        use_tile_gemm: bool = True,
         graph_capture: bool | None = None,
         mass_matrix_interval: int = 1,
         render_mode: str | None = None,
@@ -631,6 +658,15 @@ class LocomotionVectorEnv(WarpVectorEnv):
             f"{type(self).__name__}(num_envs={self.num_envs}, device={self.device}, substeps={self.substeps}, "
             f"recompute={self.recompute}, graph_capture={self.graph_capture})"
         )
+
+
+def nonnegative(owner: str, **values: float) -> tuple[float, ...]:
+    """:return: ``values`` as floats, in order; raises a ``ValueError`` naming one that is negative or not finite (a
+    reset noise's half-width, a distance)"""
+    for name, value in values.items():
+        if not np.isfinite(value) or value < 0.0:
+            raise ValueError(f"{owner}: {name} must be finite and non-negative, got {value}")
+    return tuple(float(value) for value in values.values())
 
 
 def resolve_graph_options(name: str, recompute: bool | None, graph_capture: bool | None) -> tuple[bool, bool]:

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import os
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import gymnasium
 import numpy as np
@@ -11,9 +11,12 @@ import torch
 from gymnasium import spaces
 
 from warp_envs.kernels.locomotion import hopper_reward, planar_observe
-from warp_envs.locomotion.base import LocomotionVectorEnv, joint_state_names, newton
+from warp_envs.locomotion.base import LocomotionVectorEnv, SimulationOptions, joint_state_names, newton, nonnegative
 from warp_envs.rendering import import_mujoco
 from warp_envs.single_env import WarpSingleEnv
+
+if TYPE_CHECKING:
+    from typing_extensions import Unpack
 
 #: Gymnasium's bundled MuJoCo model, the one DFlex's hopper.xml was derived from
 HOPPER_XML = os.path.join(os.path.dirname(gymnasium.__file__), "envs", "mujoco", "assets", "hopper.xml")
@@ -35,26 +38,27 @@ class HopperVectorEnv(LocomotionVectorEnv):
     - Initial state: rest pose (all zeros), with DFlex's ``stochastic_init`` noise: root x, z and joints uniform
       +-0.05, pitch uniform +-0.05, velocities uniform +-0.05.
 
+    The numbers above are DFlex's, the defaults of the task's arguments below.
+
     Deviations from DFlex: the physics is Newton's Featherstone (DFlex's own solver is gone), contacts are detected
     once per control step; the root dofs keep the model's armature 0 (DFlex's loader put 1.0 on every joint,
     root slides included); Newton's contact model (penalty, as DFlex's) differs in detail.
 
     :param num_envs: number of hoppers simulated together
-    :param device: ``"cpu"`` or ``"cuda:N"``
-    :param dtype: ``torch.float32`` (Newton is float32 only)
-    :param max_episode_steps: time limit; ``None`` for no limit
-    :param autoreset: whether finished envs restart inside ``step``
-    :param check_finite: whether ``step`` raises on non-finite actions
-    :param recompute: step-level recompute of the physics in the backward pass (saves the tape's memory); ``None``:
-        on when ``graph_capture`` is
-    :param stochastic_init: whether initial states get DFlex's noise
-    :param substeps: physics substeps per control step (DFlex: 16)
-    :param use_tile_gemm: whether Featherstone's mass matrix uses Warp's tile kernels
-    :param action_strength: torque [N m] per unit action (DFlex: 200)
-    :param graph_capture: replay each control step from captured graphs (CUDA graphs, or Warp's CPU graphs);
-        ``None``: on unless ``recompute=False``
-    :param mass_matrix_interval: substeps between assemblies of the mass matrix (1: every substep, as DFlex)
-    :param render_mode: ``None``, ``"rgb_array"`` or ``"human"``: drawn by MuJoCo from the model file (``render`` extra)
+    :param action_strength: torque [N m] per unit action on each of the three hinges (DFlex: 200)
+    :param termination_height: ``rootz`` below which the episode ends [m] (DFlex: -0.45)
+    :param height_tolerance: height above ``termination_height`` [m] below which the height reward turns into the
+        penalty ``-200 d^2`` (DFlex: 0.15, so the band starts at ``rootz = -0.30``)
+    :param max_angle: torso pitch [rad] at which the upright reward ``1 - (rooty / max_angle)^2`` reaches 0 (DFlex:
+        pi / 6)
+    :param action_penalty: weight of ``|a|^2`` in the reward (DFlex: 0.1)
+    :param reset_position_noise: half-width of the uniform noise on every joint coordinate at reset: root x and z
+        [m], pitch and joints [rad] (DFlex: 0.05)
+    :param reset_velocity_noise: half-width of the uniform initial velocities (DFlex: 0.05)
+    :param stochastic_init: whether initial states get the reset noise; otherwise every episode starts at rest
+    :param max_episode_steps: time limit in control steps (DFlex: 1000); ``None`` for no limit
+    :param simulation_kwargs: the simulator's options (:class:`~warp_envs.locomotion.base.SimulationOptions`; here
+        ``substeps`` defaults to 16, DFlex's), documented on :class:`~warp_envs.locomotion.base.LocomotionVectorEnv`
     """
 
     state_names = joint_state_names(
@@ -63,45 +67,37 @@ class HopperVectorEnv(LocomotionVectorEnv):
     )
     actuated_dofs = (3, 4, 5)
     render_camera = {"distance": 4.0, "elevation": -10.0, "lookat_height": 1.0}
-    termination_height = -0.45
-    height_tolerance = 0.15
-    max_angle = np.pi / 6.0
-    action_penalty = 0.1
 
     def __init__(
         self,
         num_envs: int = 1,
-        device: str | torch.device = "cpu",
-        dtype: torch.dtype = torch.float32,
-        max_episode_steps: int | None = 1000,
-        autoreset: bool = True,
-        check_finite: bool = True,
-        recompute: bool | None = None,
-        stochastic_init: bool = True,
-        substeps: int | None = None,
-        use_tile_gemm: bool = True,
+        *,
         action_strength: float = 200.0,
-        graph_capture: bool | None = None,
-        mass_matrix_interval: int = 1,
-        render_mode: str | None = None,
+        termination_height: float = -0.45,
+        height_tolerance: float = 0.15,
+        max_angle: float = np.pi / 6.0,
+        action_penalty: float = 0.1,
+        reset_position_noise: float = 0.05,
+        reset_velocity_noise: float = 0.05,
+        stochastic_init: bool = True,
+        max_episode_steps: int | None = 1000,
+        **simulation_kwargs: Unpack[SimulationOptions],
     ) -> None:
         self.action_strength = float(action_strength)
+        self.termination_height = float(termination_height)
+        self.height_tolerance = float(height_tolerance)
+        self.max_angle = float(max_angle)
+        self.action_penalty = float(action_penalty)
+        self.reset_position_noise, self.reset_velocity_noise = nonnegative(
+            type(self).__name__, reset_position_noise=reset_position_noise, reset_velocity_noise=reset_velocity_noise
+        )
         super().__init__(
-            num_envs=num_envs,
-            device=device,
-            dtype=dtype,
-            max_episode_steps=max_episode_steps,
-            autoreset=autoreset,
-            check_finite=check_finite,
-            recompute=recompute,
-            stochastic_init=stochastic_init,
-            substeps=substeps,
-            use_tile_gemm=use_tile_gemm,
-            single_observation_space=spaces.Box(-np.inf, np.inf, shape=(11,), dtype=np.float32),
-            single_action_space=spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32),
-            graph_capture=graph_capture,
-            mass_matrix_interval=mass_matrix_interval,
-            render_mode=render_mode,
+            num_envs,
+            spaces.Box(-np.inf, np.inf, shape=(11,), dtype=np.float32),
+            spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32),
+            max_episode_steps,
+            stochastic_init,
+            **simulation_kwargs,
         )
 
     def build_robot(self) -> newton.ModelBuilder:
@@ -158,10 +154,11 @@ class HopperVectorEnv(LocomotionVectorEnv):
         state = self.rest_state().expand(num, -1).clone()
         if self.stochastic_init:
             noise = self.uniform(num, [-1.0] * self.state_dim, [1.0] * self.state_dim, generator)
-            state[:, 0:2] += 0.05 * noise[:, 0:2]
-            state[:, 2] = 0.05 * noise[:, 2]
-            state[:, 3:6] += 0.05 * noise[:, 3:6]
-            state[:, 6:12] = 0.05 * noise[:, 6:12]
+            position, velocity = self.reset_position_noise, self.reset_velocity_noise
+            state[:, 0:2] += position * noise[:, 0:2]
+            state[:, 2] = position * noise[:, 2]
+            state[:, 3:6] += position * noise[:, 3:6]
+            state[:, 6:12] = velocity * noise[:, 6:12]
         return state
 
 

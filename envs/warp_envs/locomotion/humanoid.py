@@ -2,17 +2,19 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import torch
 from gymnasium import spaces
 
-from warp_envs.kernels.locomotion import floating_base_observe, humanoid_reward
-from warp_envs.locomotion.ant import quat_from_angle_axis, quat_mul
-from warp_envs.locomotion.base import LocomotionVectorEnv, joint_state_names, newton
-from warp_envs.rendering import free_joint_to_mujoco, import_mujoco
+from warp_envs.kernels.locomotion import humanoid_reward
+from warp_envs.locomotion.base import SimulationOptions, joint_state_names, newton
+from warp_envs.locomotion.floating_base import FloatingBaseVectorEnv
+from warp_envs.rendering import import_mujoco
 from warp_envs.single_env import WarpSingleEnv
+
+if TYPE_CHECKING:
+    from typing_extensions import Unpack
 
 #: the 21 hinges in the file's (and DFlex's, and Newton's dof) order
 _JOINTS = (
@@ -58,7 +60,7 @@ _NEWTON_JOINTS = (
 MOTOR_STRENGTHS = (200, 200, 200, 200, 200, 600, 400, 100, 100, 200, 200, 600, 400, 100, 100, 100, 100, 200, 100, 100, 200)
 
 
-class HumanoidVectorEnv(LocomotionVectorEnv):
+class HumanoidVectorEnv(FloatingBaseVectorEnv):
     """The DFlex Humanoid task: a 21-joint humanoid rewarded for running towards a target along +x, standing tall.
 
     - Model: Newton's bundled ``nv_humanoid.xml`` (DFlex's ``humanoid.xml``: 13 bodies, a free root, 21 hinges; the
@@ -77,6 +79,8 @@ class HumanoidVectorEnv(LocomotionVectorEnv):
     - Initial state: torso at ``(0, 0, 1.35)``, upright, joints at 0; with DFlex's ``stochastic_init`` noise:
       position +-0.1, a rotation of up to pi/24 about a random axis, joints +-0.2, velocities +-0.25 (uniform).
 
+    The numbers above are DFlex's, the defaults of the task's arguments below.
+
     Deviations from DFlex: z is up (DFlex was y-up, so its quaternion observation held the fixed rotation to y-up;
     ours is the identity at rest); the physics is Newton's Featherstone with contacts detected once per control
     step, Newton's penalty contact, joint springs and limits (same gains); DFlex built the hinges of one body as a
@@ -87,21 +91,24 @@ class HumanoidVectorEnv(LocomotionVectorEnv):
     envs (``docs/locomotion.md``).
 
     :param num_envs: number of humanoids simulated together
-    :param device: ``"cpu"`` or ``"cuda:N"``
-    :param dtype: ``torch.float32`` (Newton is float32 only)
-    :param max_episode_steps: time limit; ``None`` for no limit
-    :param autoreset: whether finished envs restart inside ``step``
-    :param check_finite: whether ``step`` raises on non-finite actions
-    :param recompute: step-level recompute of the physics in the backward pass (saves the tape's memory); ``None``:
-        on when ``graph_capture`` is
-    :param stochastic_init: whether initial states get DFlex's noise
-    :param substeps: physics substeps per control step (DFlex: 48)
-    :param use_tile_gemm: whether Featherstone's mass matrix uses Warp's tile kernels
-    :param motor_scale: factor on :data:`MOTOR_STRENGTHS` (DFlex: 0.35)
-    :param graph_capture: replay each control step from captured graphs (CUDA graphs, or Warp's CPU graphs);
-        ``None``: on unless ``recompute=False``
-    :param mass_matrix_interval: substeps between assemblies of the mass matrix (1: every substep, as DFlex)
-    :param render_mode: ``None``, ``"rgb_array"`` or ``"human"``: drawn by MuJoCo from the model file (``render`` extra)
+    :param motor_scale: factor on :data:`MOTOR_STRENGTHS`, the torques [N m] per unit action (DFlex: 0.35)
+    :param termination_height: torso height [m] below which the episode ends (DFlex: 0.74)
+    :param height_tolerance: the height band [m] above ``termination_height``: below it the height reward is the
+        penalty ``-200 d^2``, above it the bonus ``height_reward_scale d``, capped at ``d = height_tolerance``
+        (DFlex: 0.1)
+    :param height_reward_scale: slope of the bonus for standing above the band (DFlex: 10)
+    :param up_weight: weight of ``up`` in the reward (DFlex: 0.1)
+    :param heading_weight: weight of ``heading`` in the reward (DFlex: 1)
+    :param action_penalty: weight of ``|a|^2`` in the reward (DFlex: 0.002)
+    :param target_x: x [m] of the target that ``heading`` points to (DFlex: 200)
+    :param reset_position_noise: half-width of the uniform noise on the torso's position at reset [m] (DFlex: 0.1)
+    :param reset_tilt_noise: largest angle [rad] of the torso's random rotation at reset (DFlex: pi / 24)
+    :param reset_joint_noise: half-width of the uniform noise on the joint angles at reset [rad] (DFlex: 0.2)
+    :param reset_velocity_noise: half-width of the uniform initial velocities (DFlex: 0.25)
+    :param stochastic_init: whether initial states get the reset noise; otherwise every episode starts at rest
+    :param max_episode_steps: time limit in control steps (DFlex: 1000); ``None`` for no limit
+    :param simulation_kwargs: the simulator's options (:class:`~warp_envs.locomotion.base.SimulationOptions`; here
+        ``substeps`` defaults to 48, DFlex's), documented on :class:`~warp_envs.locomotion.base.LocomotionVectorEnv`
     """
 
     default_substeps = 48
@@ -114,53 +121,50 @@ class HumanoidVectorEnv(LocomotionVectorEnv):
         ("vx", "vy", "vz", "wx", "wy", "wz", *(f"{name}_dot" for name in _JOINTS)),
         _JOINTS,
     )
-    stores_previous_action = True
     actuated_dofs = tuple(range(6, 27))
     render_camera = {"distance": 4.0, "elevation": -10.0, "lookat_height": 1.0}
     start_height = 1.35
-    termination_height = 0.74
-    height_tolerance = 0.1
-    height_reward_scale = 10.0
-    action_penalty = 0.002
-    joint_vel_obs_scale = 0.1
-    target_x = 200.0
 
     def __init__(
         self,
         num_envs: int = 1,
-        device: str | torch.device = "cpu",
-        dtype: torch.dtype = torch.float32,
-        max_episode_steps: int | None = 1000,
-        autoreset: bool = True,
-        check_finite: bool = True,
-        recompute: bool | None = None,
-        stochastic_init: bool = True,
-        substeps: int | None = None,
-        use_tile_gemm: bool = True,
+        *,
         motor_scale: float = 0.35,
-        graph_capture: bool | None = None,
-        mass_matrix_interval: int = 1,
-        render_mode: str | None = None,
+        termination_height: float = 0.74,
+        height_tolerance: float = 0.1,
+        height_reward_scale: float = 10.0,
+        up_weight: float = 0.1,
+        heading_weight: float = 1.0,
+        action_penalty: float = 0.002,
+        target_x: float = 200.0,
+        reset_position_noise: float = 0.1,
+        reset_tilt_noise: float = np.pi / 24.0,
+        reset_joint_noise: float = 0.2,
+        reset_velocity_noise: float = 0.25,
+        stochastic_init: bool = True,
+        max_episode_steps: int | None = 1000,
+        **simulation_kwargs: Unpack[SimulationOptions],
     ) -> None:
         self.motor_scale = float(motor_scale)
+        self.termination_height = float(termination_height)
+        self.height_tolerance = float(height_tolerance)
+        self.height_reward_scale = float(height_reward_scale)
+        self.up_weight = float(up_weight)
+        self.heading_weight = float(heading_weight)
+        self.action_penalty = float(action_penalty)
+        self.target_x = float(target_x)
         super().__init__(
-            num_envs=num_envs,
-            device=device,
-            dtype=dtype,
-            max_episode_steps=max_episode_steps,
-            autoreset=autoreset,
-            check_finite=check_finite,
-            recompute=recompute,
-            stochastic_init=stochastic_init,
-            substeps=substeps,
-            use_tile_gemm=use_tile_gemm,
-            single_observation_space=spaces.Box(-np.inf, np.inf, shape=(76,), dtype=np.float32),
-            single_action_space=spaces.Box(-1.0, 1.0, shape=(21,), dtype=np.float32),
-            graph_capture=graph_capture,
-            mass_matrix_interval=mass_matrix_interval,
-            render_mode=render_mode,
+            num_envs,
+            spaces.Box(-np.inf, np.inf, shape=(76,), dtype=np.float32),
+            spaces.Box(-1.0, 1.0, shape=(21,), dtype=np.float32),
+            max_episode_steps,
+            stochastic_init,
+            reset_position_noise,
+            reset_tilt_noise,
+            reset_joint_noise,
+            reset_velocity_noise,
+            **simulation_kwargs,
         )
-        self._up_index = 11 + 2 * (self.coord_count - 7)
 
     def build_robot(self) -> newton.ModelBuilder:
         import newton.examples  # the bundled assets; imported here so that only the robots using them pay for it
@@ -187,14 +191,6 @@ class HumanoidVectorEnv(LocomotionVectorEnv):
     def action_gains(self) -> list[float]:
         return [self.motor_scale * strength for strength in MOTOR_STRENGTHS]
 
-    def launch_observe(self, state, obs) -> None:
-        self.launch_obs_kernel(
-            floating_base_observe,
-            state.shape[0],
-            [state, self.coord_count, self.dof_count, self.act_dim, float(self.joint_vel_obs_scale), float(self.target_x)],
-            obs,
-        )
-
     def launch_task(self, obs, action, bad, reward, terminated) -> None:
         self.launch(
             humanoid_reward,
@@ -207,8 +203,8 @@ class HumanoidVectorEnv(LocomotionVectorEnv):
                 float(self.termination_height),
                 float(self.height_tolerance),
                 float(self.height_reward_scale),
-                0.1,
-                1.0,
+                float(self.up_weight),
+                float(self.heading_weight),
                 float(self.action_penalty),
             ],
             [reward, terminated],
@@ -223,22 +219,6 @@ class HumanoidVectorEnv(LocomotionVectorEnv):
         for sensor in list(spec.sensors):
             spec.delete(sensor)
         return spec
-
-    def mujoco_qpos(self, joint_q: np.ndarray) -> np.ndarray:
-        return free_joint_to_mujoco(joint_q)
-
-    def sample_initial_state(self, num: int, generator: torch.Generator) -> torch.Tensor:
-        state = self.rest_state().expand(num, -1).clone()
-        if self.stochastic_init:
-            coords, dofs = self.coord_count, self.dof_count
-            unit = self.uniform(num, [-1.0] * 7, [1.0] * 7, generator)
-            state[:, 0:3] += 0.1 * unit[:, 0:3]
-            angle = 0.5 * unit[:, 3] * np.pi / 12.0
-            axis = torch.nn.functional.normalize(0.5 * unit[:, 4:7], dim=-1)
-            state[:, 3:7] = quat_mul(state[:, 3:7], quat_from_angle_axis(angle, axis))
-            state[:, 7:coords] += self.uniform(num, [-0.2] * (coords - 7), [0.2] * (coords - 7), generator)
-            state[:, coords : coords + dofs] = self.uniform(num, [-0.25] * dofs, [0.25] * dofs, generator)
-        return state
 
 
 class HumanoidEnv(WarpSingleEnv):

@@ -2,24 +2,26 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import torch
 import warp as wp
 from gymnasium import spaces
 
-from warp_envs.kernels.locomotion import ant_reward, floating_base_observe
-from warp_envs.locomotion.ant import quat_from_angle_axis, quat_mul
-from warp_envs.locomotion.base import LocomotionVectorEnv, joint_state_names, newton
-from warp_envs.rendering import free_joint_to_mujoco, import_mujoco
+from warp_envs.kernels.locomotion import ant_reward
+from warp_envs.locomotion.base import SimulationOptions, joint_state_names, newton
+from warp_envs.locomotion.floating_base import FloatingBaseVectorEnv
+from warp_envs.rendering import import_mujoco
 from warp_envs.single_env import WarpSingleEnv
+
+if TYPE_CHECKING:
+    from typing_extensions import Unpack
 
 #: the 12 actuated joints in the file's (and Newton's dof) order: hip abduction, hip flexion, knee flexion per leg
 _JOINTS = tuple(f"{leg}_{joint}" for leg in ("LF", "RF", "LH", "RH") for joint in ("HAA", "HFE", "KFE"))
 
 
-class QuadrupedVectorEnv(LocomotionVectorEnv):
+class QuadrupedVectorEnv(FloatingBaseVectorEnv):
     """AHAC's Anymal task: a 12-joint quadruped rewarded for running towards a far target along +x.
 
     - Model: Newton's bundled ``quadruped.urdf`` (an Anymal-like robot: a 6.2 kg base and four legs of three
@@ -38,27 +40,29 @@ class QuadrupedVectorEnv(LocomotionVectorEnv):
       file's joint conventions :attr:`rest_joint_angles`); with AHAC's ``stochastic_init`` noise: position +-0.1,
       a rotation of up to pi/24 about a random axis, joints +-0.2, velocities +-0.25 (uniform).
 
+    The numbers above are AHAC's, the defaults of the task's arguments below.
+
     Deviations from AHAC: the robot is Newton's quadruped, not ANYmal C (``anymal_minimal.urdf``, ~50 kg, which
     Newton downloads rather than bundles), and it keeps the file's inertial data where DFlex derived masses from the
     collision shapes; z is up (AHAC was y-up); the physics is Newton's Featherstone with contacts detected once per
     control step and Newton's penalty contact; the free joint has no armature (AHAC's loader added 0.006).
 
     :param num_envs: number of quadrupeds simulated together
-    :param device: ``"cpu"`` or ``"cuda:N"``
-    :param dtype: ``torch.float32`` (Newton is float32 only)
-    :param max_episode_steps: time limit; ``None`` for no limit
-    :param autoreset: whether finished envs restart inside ``step``
-    :param check_finite: whether ``step`` raises on non-finite actions
-    :param recompute: step-level recompute of the physics in the backward pass (saves the tape's memory); ``None``:
-        on when ``graph_capture`` is
-    :param stochastic_init: whether initial states get AHAC's noise
-    :param substeps: physics substeps per control step (AHAC: 16)
-    :param use_tile_gemm: whether Featherstone's mass matrix uses Warp's tile kernels
-    :param action_strength: torque [N m] per unit action (AHAC: 200)
-    :param graph_capture: replay each control step from captured graphs (CUDA graphs, or Warp's CPU graphs);
-        ``None``: on unless ``recompute=False``
-    :param mass_matrix_interval: substeps between assemblies of the mass matrix (1: every substep, as DFlex)
-    :param render_mode: ``None``, ``"rgb_array"`` or ``"human"``: drawn by MuJoCo from the model file (``render`` extra)
+    :param action_strength: torque [N m] per unit action on each of the twelve joints (AHAC: 200)
+    :param termination_height: base height [m] below which the episode ends; the reward's height term is the height
+        above it (AHAC: 0.25)
+    :param up_weight: weight of ``up`` in the reward (AHAC: 0.1)
+    :param heading_weight: weight of ``heading`` in the reward (AHAC: 1)
+    :param action_penalty: weight of ``|a|^2`` in the reward (AHAC: 0.005)
+    :param target_x: x [m] of the target that ``heading`` points to (AHAC: 10000, far ahead)
+    :param reset_position_noise: half-width of the uniform noise on the base's position at reset [m] (AHAC: 0.1)
+    :param reset_tilt_noise: largest angle [rad] of the base's random rotation at reset (AHAC: pi / 24)
+    :param reset_joint_noise: half-width of the uniform noise on the joint angles at reset [rad] (AHAC: 0.2)
+    :param reset_velocity_noise: half-width of the uniform initial velocities (AHAC: 0.25)
+    :param stochastic_init: whether initial states get the reset noise; otherwise every episode starts at rest
+    :param max_episode_steps: time limit in control steps (AHAC: 1000); ``None`` for no limit
+    :param simulation_kwargs: the simulator's options (:class:`~warp_envs.locomotion.base.SimulationOptions`; here
+        ``substeps`` defaults to 16, AHAC's), documented on :class:`~warp_envs.locomotion.base.LocomotionVectorEnv`
     """
 
     state_names = joint_state_names(
@@ -66,7 +70,6 @@ class QuadrupedVectorEnv(LocomotionVectorEnv):
         ("vx", "vy", "vz", "wx", "wy", "wz", *(f"{name}_dot" for name in _JOINTS)),
         _JOINTS,
     )
-    stores_previous_action = True
     actuated_dofs = tuple(range(6, 18))
     render_camera = {"distance": 3.5, "elevation": -20.0, "lookat_height": 0.4}
     render_track_body = "base"
@@ -74,10 +77,6 @@ class QuadrupedVectorEnv(LocomotionVectorEnv):
     #: ANYmal's +x / +y axes) in this file's joints, whose axes are flipped by the legs' mounting rotations
     rest_joint_angles = (0.03, 0.4, -0.8, -0.03, -0.4, 0.8, -0.03, 0.4, -0.8, 0.03, -0.4, 0.8)
     start_height = 0.55
-    termination_height = 0.25
-    action_penalty = 0.005
-    joint_vel_obs_scale = 0.1
-    target_x = 10000.0
     joint_stiffness = 85.0
     joint_damping = 2.0
     armature = 0.006
@@ -85,39 +84,39 @@ class QuadrupedVectorEnv(LocomotionVectorEnv):
     def __init__(
         self,
         num_envs: int = 1,
-        device: str | torch.device = "cpu",
-        dtype: torch.dtype = torch.float32,
-        max_episode_steps: int | None = 1000,
-        autoreset: bool = True,
-        check_finite: bool = True,
-        recompute: bool | None = None,
-        stochastic_init: bool = True,
-        substeps: int | None = None,
-        use_tile_gemm: bool = True,
+        *,
         action_strength: float = 200.0,
-        graph_capture: bool | None = None,
-        mass_matrix_interval: int = 1,
-        render_mode: str | None = None,
+        termination_height: float = 0.25,
+        up_weight: float = 0.1,
+        heading_weight: float = 1.0,
+        action_penalty: float = 0.005,
+        target_x: float = 10000.0,
+        reset_position_noise: float = 0.1,
+        reset_tilt_noise: float = np.pi / 24.0,
+        reset_joint_noise: float = 0.2,
+        reset_velocity_noise: float = 0.25,
+        stochastic_init: bool = True,
+        max_episode_steps: int | None = 1000,
+        **simulation_kwargs: Unpack[SimulationOptions],
     ) -> None:
         self.action_strength = float(action_strength)
+        self.termination_height = float(termination_height)
+        self.up_weight = float(up_weight)
+        self.heading_weight = float(heading_weight)
+        self.action_penalty = float(action_penalty)
+        self.target_x = float(target_x)
         super().__init__(
-            num_envs=num_envs,
-            device=device,
-            dtype=dtype,
-            max_episode_steps=max_episode_steps,
-            autoreset=autoreset,
-            check_finite=check_finite,
-            recompute=recompute,
-            stochastic_init=stochastic_init,
-            substeps=substeps,
-            use_tile_gemm=use_tile_gemm,
-            single_observation_space=spaces.Box(-np.inf, np.inf, shape=(49,), dtype=np.float32),
-            single_action_space=spaces.Box(-1.0, 1.0, shape=(12,), dtype=np.float32),
-            graph_capture=graph_capture,
-            mass_matrix_interval=mass_matrix_interval,
-            render_mode=render_mode,
+            num_envs,
+            spaces.Box(-np.inf, np.inf, shape=(49,), dtype=np.float32),
+            spaces.Box(-1.0, 1.0, shape=(12,), dtype=np.float32),
+            max_episode_steps,
+            stochastic_init,
+            reset_position_noise,
+            reset_tilt_noise,
+            reset_joint_noise,
+            reset_velocity_noise,
+            **simulation_kwargs,
         )
-        self._up_index = 11 + 2 * (self.coord_count - 7)
 
     def build_robot(self) -> newton.ModelBuilder:
         import newton.examples  # the bundled assets; imported here so that only the robots using them pay for it
@@ -155,14 +154,6 @@ class QuadrupedVectorEnv(LocomotionVectorEnv):
     def action_gains(self) -> list[float]:
         return [self.action_strength] * 12
 
-    def launch_observe(self, state, obs) -> None:
-        self.launch_obs_kernel(
-            floating_base_observe,
-            state.shape[0],
-            [state, self.coord_count, self.dof_count, self.act_dim, float(self.joint_vel_obs_scale), float(self.target_x)],
-            obs,
-        )
-
     def launch_task(self, obs, action, bad, reward, terminated) -> None:
         self.launch(
             ant_reward,
@@ -173,8 +164,8 @@ class QuadrupedVectorEnv(LocomotionVectorEnv):
                 self.act_dim,
                 self._up_index,
                 float(self.termination_height),
-                0.1,
-                1.0,
+                float(self.up_weight),
+                float(self.heading_weight),
                 float(self.action_penalty),
             ],
             [reward, terminated],
@@ -191,22 +182,6 @@ class QuadrupedVectorEnv(LocomotionVectorEnv):
             if geom.type == mujoco.mjtGeom.mjGEOM_CYLINDER:
                 geom.type = mujoco.mjtGeom.mjGEOM_CAPSULE
         return spec
-
-    def mujoco_qpos(self, joint_q: np.ndarray) -> np.ndarray:
-        return free_joint_to_mujoco(joint_q)
-
-    def sample_initial_state(self, num: int, generator: torch.Generator) -> torch.Tensor:
-        state = self.rest_state().expand(num, -1).clone()
-        if self.stochastic_init:
-            coords, dofs = self.coord_count, self.dof_count
-            unit = self.uniform(num, [-1.0] * 7, [1.0] * 7, generator)
-            state[:, 0:3] += 0.1 * unit[:, 0:3]
-            angle = 0.5 * unit[:, 3] * np.pi / 12.0
-            axis = torch.nn.functional.normalize(0.5 * unit[:, 4:7], dim=-1)
-            state[:, 3:7] = quat_mul(state[:, 3:7], quat_from_angle_axis(angle, axis))
-            state[:, 7:coords] += self.uniform(num, [-0.2] * (coords - 7), [0.2] * (coords - 7), generator)
-            state[:, coords : coords + dofs] = self.uniform(num, [-0.25] * dofs, [0.25] * dofs, generator)
-        return state
 
 
 class QuadrupedEnv(WarpSingleEnv):

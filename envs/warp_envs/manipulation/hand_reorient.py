@@ -6,7 +6,7 @@ from __future__ import annotations
 import importlib.util
 import os
 import re
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
@@ -14,10 +14,21 @@ import warp as wp
 from gymnasium import spaces
 
 from warp_envs.kernels.manipulation import CUBE_OBS, hand_observe, hand_reorient_reward, write_joint_targets
-from warp_envs.locomotion.ant import quat_mul
-from warp_envs.locomotion.base import LocomotionVectorEnv, StepBuffers, _RobotRenderer, joint_state_names, newton
+from warp_envs.locomotion.base import (
+    LocomotionVectorEnv,
+    SimulationOptions,
+    StepBuffers,
+    _RobotRenderer,
+    joint_state_names,
+    newton,
+    nonnegative,
+)
+from warp_envs.locomotion.floating_base import quat_mul
 from warp_envs.rendering import import_mujoco
 from warp_envs.single_env import WarpSingleEnv
+
+if TYPE_CHECKING:
+    from typing_extensions import Unpack
 
 #: the hand's 24 joints in Newton's (and MuJoCo's) dof order
 HAND_JOINTS = (
@@ -113,31 +124,34 @@ class HandReorientVectorEnv(LocomotionVectorEnv):
       orientations uniform over the rotations. With ``stochastic_init`` the joints get uniform +-0.05 rad noise
       (clipped to their ranges) and the cube's position +-5 mm.
 
+    The reward's and the termination's numbers and the reset noise are the defaults of the task's arguments below.
+
     Deviations from Rewarped's HandReorient (an Allegro hand there; its model is not in a registry package): the
     Shadow Hand (20 actuated dofs against 16); the reward and termination are Isaac Gym's, the success ends the episode
     instead of drawing a new goal within it (so that the step stays free of random numbers and capturable).
 
     :param num_envs: number of hands simulated together
-    :param device: ``"cpu"`` or ``"cuda:N"``
-    :param dtype: ``torch.float32`` (Newton is float32 only)
-    :param max_episode_steps: time limit; ``None`` for no limit
-    :param autoreset: whether finished envs restart inside ``step``
-    :param check_finite: whether ``step`` raises on non-finite actions
-    :param recompute: step-level recompute of the physics in the backward pass; ``None``: on when ``graph_capture`` is
-    :param stochastic_init: whether the hand's joints and the cube's position get noise (the orientations are always
-        random)
-    :param substeps: physics substeps per control step (16)
-    :param use_tile_gemm: whether Featherstone's mass matrix uses Warp's tile kernels
-    :param graph_capture: replay each control step from captured graphs; ``None``: on unless ``recompute=False``
-    :param mass_matrix_interval: substeps between assemblies of the mass matrix (1: every substep)
     :param contact_ke: contact stiffness [N/m] of the hand and the cube
     :param contact_kd: contact damping [N s/m]
     :param contact_kf: the penalty model's friction coefficient [N s/m] (friction force ``min(kf |v_t|, mu f_n)``): it
         decides whether gradients explode through the grip: over 16 steps, 5 gives a median first-action |dR/du| of
         ~0.4, 50 one of ~4e4 (``benchmarks/hand_reorient.py``)
+    :param distance_weight: weight of the cube's distance from its rest position ``|p - p0|`` [m] in the reward
+        (Isaac Gym: 10)
+    :param rotation_eps: the ``0.1`` of the reward's ``1 / (theta + 0.1)`` [rad], which caps it at ``1 / rotation_eps``
+        (Isaac Gym: 0.1)
     :param success_tolerance: rotation angle [rad] under which the cube counts as reoriented (Isaac Gym: 0.1)
-    :param render_mode: ``None``, ``"rgb_array"`` or ``"human"``: drawn by MuJoCo from the model file (``render``
-        extra), with the goal as the model's translucent target cube
+    :param success_bonus: reward of the step that reorients the cube (Isaac Gym: 250)
+    :param action_penalty: weight of ``|a|^2`` in the reward (Isaac Gym: 0.0002)
+    :param drop_height: how far [m] below its rest height the cube ends the episode (6 cm: off the palm)
+    :param reset_joint_noise: half-width of the uniform noise on the hand's joints at reset [rad] (0.05)
+    :param reset_cube_noise: half-width of the uniform noise on the cube's position at reset [m] (0.005)
+    :param stochastic_init: whether the hand's joints and the cube's position get the reset noise (the orientations
+        are always random)
+    :param max_episode_steps: time limit in control steps (600: 10 s, as Isaac Gym's); ``None`` for no limit
+    :param simulation_kwargs: the simulator's options (:class:`~warp_envs.locomotion.base.SimulationOptions`; here
+        ``substeps`` defaults to 16), documented on :class:`~warp_envs.locomotion.base.LocomotionVectorEnv`; the
+        ``render_mode`` draws the goal as the model's translucent target cube
     """
 
     state_names = joint_state_names(
@@ -154,11 +168,6 @@ class HandReorientVectorEnv(LocomotionVectorEnv):
     hand_dofs = len(HAND_JOINTS)
     joint_vel_obs_scale = 0.2
     angular_vel_obs_scale = 0.2
-    distance_weight = 10.0
-    rotation_eps = 0.1
-    success_bonus = 250.0
-    action_penalty = 0.0002
-    drop_height = 0.06
     #: where the cube comes to rest on the palm under zero action (measured: 60 steps from the model's start pose)
     cube_rest = (1.0, 0.873, 0.169)
     #: MuJoCo's wrist and finger position gains (the model's actuators' ``kp``)
@@ -167,47 +176,45 @@ class HandReorientVectorEnv(LocomotionVectorEnv):
     def __init__(
         self,
         num_envs: int = 1,
-        device: str | torch.device = "cpu",
-        dtype: torch.dtype = torch.float32,
-        max_episode_steps: int | None = 600,
-        autoreset: bool = True,
-        check_finite: bool = True,
-        recompute: bool | None = None,
-        stochastic_init: bool = True,
-        substeps: int | None = None,
-        use_tile_gemm: bool = True,
-        graph_capture: bool | None = None,
-        mass_matrix_interval: int = 1,
+        *,
         contact_ke: float = 1.0e3,
         contact_kd: float = 5.0,
         contact_kf: float = 5.0,
+        distance_weight: float = 10.0,
+        rotation_eps: float = 0.1,
         success_tolerance: float = 0.1,
-        render_mode: str | None = None,
+        success_bonus: float = 250.0,
+        action_penalty: float = 0.0002,
+        drop_height: float = 0.06,
+        reset_joint_noise: float = 0.05,
+        reset_cube_noise: float = 0.005,
+        stochastic_init: bool = True,
+        max_episode_steps: int | None = 600,
+        **simulation_kwargs: Unpack[SimulationOptions],
     ) -> None:
-        for name, value in (("contact_ke", contact_ke), ("contact_kd", contact_kd), ("contact_kf", contact_kf)):
-            if not np.isfinite(value) or value < 0.0:
-                raise ValueError(f"{name} must be finite and non-negative, got {value}")
+        owner = type(self).__name__
+        contact = nonnegative(owner, contact_ke=contact_ke, contact_kd=contact_kd, contact_kf=contact_kf)
         if not 0.0 < success_tolerance < np.pi:
             raise ValueError(f"success_tolerance must be in (0, pi), got {success_tolerance}")
-        self.contact = (float(contact_ke), float(contact_kd), float(contact_kf), 1.0)
+        if not rotation_eps > 0.0:
+            raise ValueError(f"rotation_eps must be positive, got {rotation_eps}")
+        self.contact = (*contact, 1.0)
+        self.distance_weight = float(distance_weight)
+        self.rotation_eps = float(rotation_eps)
         self.success_tolerance = float(success_tolerance)
+        self.success_bonus = float(success_bonus)
+        self.action_penalty = float(action_penalty)
+        self.drop_height, self.reset_joint_noise, self.reset_cube_noise = nonnegative(
+            owner, drop_height=drop_height, reset_joint_noise=reset_joint_noise, reset_cube_noise=reset_cube_noise
+        )
         act_dim, obs_dim = len(ACTUATORS), 2 * len(HAND_JOINTS) + CUBE_OBS + len(ACTUATORS)
         super().__init__(
-            num_envs=num_envs,
-            device=device,
-            dtype=dtype,
-            max_episode_steps=max_episode_steps,
-            autoreset=autoreset,
-            check_finite=check_finite,
-            recompute=recompute,
-            stochastic_init=stochastic_init,
-            substeps=substeps,
-            use_tile_gemm=use_tile_gemm,
-            single_observation_space=spaces.Box(-np.inf, np.inf, shape=(obs_dim,), dtype=np.float32),
-            single_action_space=spaces.Box(-1.0, 1.0, shape=(act_dim,), dtype=np.float32),
-            graph_capture=graph_capture,
-            mass_matrix_interval=mass_matrix_interval,
-            render_mode=render_mode,
+            num_envs,
+            spaces.Box(-np.inf, np.inf, shape=(obs_dim,), dtype=np.float32),
+            spaces.Box(-1.0, 1.0, shape=(act_dim,), dtype=np.float32),
+            max_episode_steps,
+            stochastic_init,
+            **simulation_kwargs,
         )
         device_name = self._wp_device
         low, high = self._joint_low, self._joint_high
@@ -220,8 +227,8 @@ class HandReorientVectorEnv(LocomotionVectorEnv):
         self._action_of_dof = wp.array(action_of_dof, dtype=int, device=device_name)
         self._target_low = wp.array(target_low, dtype=float, device=device_name)
         self._target_high = wp.array(target_high, dtype=float, device=device_name)
-        self._low_tensor = torch.as_tensor(low, dtype=dtype, device=self.device)
-        self._high_tensor = torch.as_tensor(high, dtype=dtype, device=self.device)
+        self._low_tensor = torch.as_tensor(low, dtype=self.dtype, device=self.device)
+        self._high_tensor = torch.as_tensor(high, dtype=self.dtype, device=self.device)
 
     # ----------------------------------------------------------------------------------------------
     # Model
@@ -333,7 +340,8 @@ class HandReorientVectorEnv(LocomotionVectorEnv):
         state = self.rest_state().expand(num, -1).clone()
         dofs, coords = self.hand_dofs, self.coord_count
         if self.stochastic_init:
-            noise = self.uniform(num, [-0.05] * dofs + [-0.005] * 3, [0.05] * dofs + [0.005] * 3, generator)
+            joint, cube = self.reset_joint_noise, self.reset_cube_noise
+            noise = self.uniform(num, [-joint] * dofs + [-cube] * 3, [joint] * dofs + [cube] * 3, generator)
             state[:, :dofs] = torch.clamp(state[:, :dofs] + noise[:, :dofs], self._low_tensor, self._high_tensor)
             state[:, dofs : dofs + 3] += noise[:, dofs:]
         state[:, dofs + 3 : dofs + 7] = quat_random(num, generator, self.device).to(self.dtype)

@@ -1,0 +1,118 @@
+"""What the robots on a free joint (Ant, Humanoid, Quadruped) share: DFlex's floating-base observation, its reset
+noise and the free joint's drawing."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, ClassVar
+
+import numpy as np
+import torch
+from gymnasium import spaces
+
+from warp_envs.kernels.locomotion import floating_base_observe
+from warp_envs.locomotion.base import LocomotionVectorEnv, SimulationOptions, nonnegative
+from warp_envs.rendering import free_joint_to_mujoco
+
+if TYPE_CHECKING:
+    from typing_extensions import Unpack
+
+
+def quat_mul(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """Hamilton product of ``(..., 4)`` quaternions stored ``(x, y, z, w)`` (Warp's and DFlex's order)."""
+    ax, ay, az, aw = a.unbind(-1)
+    bx, by, bz, bw = b.unbind(-1)
+    return torch.stack(
+        (
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+            aw * bw - ax * bx - ay * by - az * bz,
+        ),
+        dim=-1,
+    )
+
+
+def quat_from_angle_axis(angle: torch.Tensor, axis: torch.Tensor) -> torch.Tensor:
+    """:return: ``(..., 4)`` ``(x, y, z, w)`` rotations by ``angle`` about the unit ``axis``"""
+    half = 0.5 * angle[..., None]
+    return torch.cat((axis * torch.sin(half), torch.cos(half)), dim=-1)
+
+
+class FloatingBaseVectorEnv(LocomotionVectorEnv):
+    """A robot whose root is a free joint, observed and reset as DFlex's Ant and Humanoid (and AHAC's Anymal).
+
+    - State: free joint ``[x, y, z, qx, qy, qz, qw]``, the joint angles; free joint velocities ``[COM vel (3),
+      angular vel (3)]`` (world frame), the joint velocities; the previous action.
+    - Observation: ``[z, quat (4), COM vel (3), ang vel (3), joint angles, joint_vel_obs_scale x joint vel, up,
+      heading, previous action]``, ``up`` = world z of the torso's z axis, ``heading`` = cosine between the torso's x
+      axis and the horizontal direction to the target at ``x = target_x`` (the subclass's task argument).
+    - Initial state: the rest pose; with ``stochastic_init``, DFlex's noise: the root position uniform
+      +-``reset_position_noise``, a rotation by an angle uniform in +-``reset_tilt_noise`` about a random axis, the
+      joints uniform +-``reset_joint_noise``, every velocity uniform +-``reset_velocity_noise``.
+
+    The arguments before ``reset_position_noise`` and ``simulation_kwargs`` are :class:`LocomotionVectorEnv`'s.
+
+    :param reset_position_noise: half-width of the uniform noise on the root's position [m]
+    :param reset_tilt_noise: largest angle [rad] of the random rotation of the root
+    :param reset_joint_noise: half-width of the uniform noise on the joint angles [rad]
+    :param reset_velocity_noise: half-width of the uniform initial velocities (root and joints)
+    """
+
+    stores_previous_action = True
+    #: factor on the joint velocities in the observation (DFlex's)
+    joint_vel_obs_scale: ClassVar[float] = 0.1
+    #: the task's target along x (its constructor's argument)
+    target_x: float
+
+    def __init__(
+        self,
+        num_envs: int,
+        single_observation_space: spaces.Box,
+        single_action_space: spaces.Box,
+        max_episode_steps: int | None,
+        stochastic_init: bool,
+        reset_position_noise: float,
+        reset_tilt_noise: float,
+        reset_joint_noise: float,
+        reset_velocity_noise: float,
+        **simulation_kwargs: Unpack[SimulationOptions],
+    ) -> None:
+        self.reset_position_noise, self.reset_tilt_noise, self.reset_joint_noise, self.reset_velocity_noise = nonnegative(
+            type(self).__name__,
+            reset_position_noise=reset_position_noise,
+            reset_tilt_noise=reset_tilt_noise,
+            reset_joint_noise=reset_joint_noise,
+            reset_velocity_noise=reset_velocity_noise,
+        )
+        super().__init__(
+            num_envs, single_observation_space, single_action_space, max_episode_steps, stochastic_init, **simulation_kwargs
+        )
+        #: index of ``up`` in the observation (``heading`` follows it)
+        self._up_index = 11 + 2 * (self.coord_count - 7)
+
+    def launch_observe(self, state, obs) -> None:
+        self.launch_obs_kernel(
+            floating_base_observe,
+            state.shape[0],
+            [state, self.coord_count, self.dof_count, self.act_dim, float(self.joint_vel_obs_scale), float(self.target_x)],
+            obs,
+        )
+
+    def mujoco_qpos(self, joint_q: np.ndarray) -> np.ndarray:
+        return free_joint_to_mujoco(joint_q)
+
+    def sample_initial_state(self, num: int, generator: torch.Generator) -> torch.Tensor:
+        state = self.rest_state().expand(num, -1).clone()
+        if self.stochastic_init:
+            coords, dofs = self.coord_count, self.dof_count
+            joint, velocity = self.reset_joint_noise, self.reset_velocity_noise
+            unit = self.uniform(num, [-1.0] * 7, [1.0] * 7, generator)
+            state[:, 0:3] += self.reset_position_noise * unit[:, 0:3]
+            # unit * reset_tilt_noise, in the order of DFlex's (rand - 1/2) pi / 12: 24 times the default pi / 24 is pi
+            # exactly, so the default draws DFlex's angles to the bit
+            angle = 0.5 * unit[:, 3] * (24.0 * self.reset_tilt_noise) / 12.0
+            axis = torch.nn.functional.normalize(0.5 * unit[:, 4:7], dim=-1)
+            state[:, 3:7] = quat_mul(state[:, 3:7], quat_from_angle_axis(angle, axis))
+            state[:, 7:coords] += self.uniform(num, [-joint] * (coords - 7), [joint] * (coords - 7), generator)
+            state[:, coords : coords + dofs] = self.uniform(num, [-velocity] * dofs, [velocity] * dofs, generator)
+        return state
