@@ -4,6 +4,7 @@ Runs rl-zoo3 in this process (``sb3_rpo.zoo.main``) with short budgets and one t
 tests of distributed optimisation are in test_zoo_storage.py.
 """
 
+import importlib
 import inspect
 import os
 import re
@@ -285,6 +286,39 @@ def test_rl_zoo3_plot_scripts_read_the_logs(trained, tmp_path):
     for name in ("t.png", "e.png"):
         assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
     assert (tmp_path / "all.pkl").is_file()
+
+
+def test_plot_save_writes_every_figure_a_script_shows(tmp_path, monkeypatch):
+    """--save: what a plot script shows goes to files (numbered when there are several), and only during that script."""
+    import matplotlib
+    from matplotlib import pyplot as plt
+
+    shown = []
+
+    def script():  # a plot script of rl-zoo3's kind: its arguments from sys.argv, its figures shown at the end
+        for _ in range(int(sys.argv[1])):
+            plt.figure()
+            plt.plot([0, 1], [1, 0])
+        shown.append(sys.argv[1:])
+        plt.show()
+
+    monkeypatch.setattr(importlib.import_module("rl_zoo3.plots.plot_train"), "plot_train", script)
+    assert zoo.plot("plot_train", ["2", "--save", str(tmp_path / "figures" / "curve.png")]) == [
+        str(tmp_path / "figures" / "curve-1.png"),
+        str(tmp_path / "figures" / "curve-2.png"),
+    ]
+    assert zoo.plot("plot_train", ["1", "--save", str(tmp_path / "one.png")]) == [str(tmp_path / "one.png")]
+    assert shown == [["2"], ["1"]] and plt.get_fignums() == []
+    for name in ("figures/curve-1.png", "figures/curve-2.png", "one.png"):
+        assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
+    # afterwards the figures are drawn off screen, and neither a later script nor plt.show() saves anything
+    assert matplotlib.get_backend().lower() == "agg"
+    written = sorted(tmp_path.rglob("*"))
+    assert zoo.plot("plot_train", ["1"]) == []
+    plt.figure()
+    plt.show()
+    plt.close("all")
+    assert sorted(tmp_path.rglob("*")) == written
 
 
 def test_an_explicit_conf_file_wins(tmp_path, monkeypatch):

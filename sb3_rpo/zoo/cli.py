@@ -7,7 +7,7 @@ import contextlib
 import importlib
 import runpy
 import sys
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -125,30 +125,27 @@ def plot(command: str, argv: Sequence[str]) -> list[str]:
             raise ZooConfigError("--save needs a file name, e.g. --save curve.png")
         save = Path(argv.pop(index + 1))
         argv.pop(index)
+    program = f"{Path(sys.argv[0]).name} {command}"
+    if save is None:
+        with _argv(program, argv):
+            _plot_script(command)()
+        return []
     import matplotlib
 
-    if save is not None:
+    from sb3_rpo.zoo import savefig_backend
+
+    matplotlib.use(savefig_backend.NAME)
+    try:
+        with savefig_backend.saving_to(save) as written, _argv(program, argv):
+            _plot_script(command)()
+    finally:
+        # still off screen, but a later plt.show() saves nothing
         matplotlib.use("Agg")
-    from matplotlib import pyplot as plt
+    return list(written)
 
-    script = getattr(importlib.import_module(f"rl_zoo3.plots.{command}"), command)
-    written: list[str] = []
 
-    def save_figures() -> None:
-        figures = [plt.figure(number) for number in plt.get_fignums()]
-        for index, figure in enumerate(figures, start=1):
-            path = save if len(figures) == 1 else save.with_name(f"{save.stem}-{index}{save.suffix}")  # type: ignore[union-attr]
-            path.parent.mkdir(parents=True, exist_ok=True)
-            figure.savefig(path, dpi=120, bbox_inches="tight")
-            written.append(str(path))
-        plt.close("all")
-
-    with contextlib.ExitStack() as stack:
-        if save is not None:
-            stack.enter_context(_patched(plt, "show", save_figures))
-        stack.enter_context(_argv(f"{Path(sys.argv[0]).name} {command}", argv))
-        script()
-    return written
+def _plot_script(command: str) -> Callable[[], None]:
+    return getattr(importlib.import_module(f"rl_zoo3.plots.{command}"), command)
 
 
 USAGE = """usage: sb3-rpo-zoo {train,enjoy,record_video} [rl-zoo3 arguments]   (or: python -m sb3_rpo.zoo ...)
