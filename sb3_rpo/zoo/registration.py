@@ -1,4 +1,10 @@
-"""The zoo's algorithm table, its YAML files and the checks of an env id against an algorithm."""
+"""The zoo's algorithm table, its YAML files and the checks of an env id against an algorithm.
+
+rl-zoo3 takes new algorithms by assignment into its tables: ``rl_zoo3.ALGOS``, as its own documentation adds SBX's
+algorithms, and the Optuna samplers and trial converters of ``rl_zoo3.hyperparams_opt``, which it looks up when a search
+or a retrained trial starts. It has no entry-point group for them, and ``--gym-packages`` cannot stand in: rl-zoo3
+imports those modules only after checking ``--algo`` against ``ALGOS``.
+"""
 
 from __future__ import annotations
 
@@ -7,8 +13,8 @@ import difflib
 from collections.abc import Callable, Sequence
 
 import gymnasium
+import rl_zoo3
 from rl_zoo3.hyperparams_opt import HYPERPARAMS_CONVERTER, HYPERPARAMS_SAMPLER
-from rl_zoo3.utils import ALGOS
 
 import warp_envs
 from sb3_rpo.gippo import GIPPO
@@ -47,7 +53,7 @@ def register() -> None:
     """Add ``rpo``, ``shac``, ``sapo`` and ``gippo`` to rl-zoo3's algorithm, sampler and converter tables (again: a
     no-op)."""
     for name, (algo, sampler, converter) in ZOO_ALGOS.items():
-        ALGOS[name] = algo
+        rl_zoo3.ALGOS[name] = algo
         HYPERPARAMS_SAMPLER[name] = sampler
         HYPERPARAMS_CONVERTER[name] = converter
 
