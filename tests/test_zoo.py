@@ -382,6 +382,22 @@ def test_trial_id_retrains_a_trial(study, monkeypatch):
     assert _zoo(*args, "--storage", storage, "--study-name", "s", "--trial-id", 7) == 2
 
 
+def test_load_trial_reads_a_trial_or_the_best_one(study):
+    """rl-zoo3's load_trial, on any storage of --storage, with errors that name the study or the trial numbers."""
+    storage, _ = study
+    loaded = optuna.load_study(storage=zoo.open_storage(str(storage)), study_name="s")
+    manager = zoo.ZooExperimentManager.__new__(zoo.ZooExperimentManager)
+    manager.algo = "rpo"
+    best = {**loaded.best_trial.params, "policy_kwargs": {"net_arch": NET_ARCHS[loaded.best_trial.params["net_arch"]]}}
+    del best["net_arch"]
+    assert manager.load_trial(str(storage), "s") == best
+    assert manager.load_trial(str(storage), "s", 1, convert=False) == loaded.trials[1].params
+    with pytest.raises(zoo.ZooConfigError, match=r"\(numbers 0 to 1\), no trial 2"):
+        manager.load_trial(str(storage), "s", 2)
+    with pytest.raises(zoo.ZooConfigError, match="no study 'missing'"):
+        manager.load_trial(str(storage), "missing")
+
+
 def test_pruning_stops_a_trial_worse_than_the_median(tmp_path):
     storage = tmp_path / "pruning.log"
     study = optuna.create_study(storage=zoo.open_storage(str(storage)), study_name="p", direction="maximize")

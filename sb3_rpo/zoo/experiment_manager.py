@@ -11,6 +11,7 @@ from typing import Any
 import optuna
 import rl_zoo3.train
 import yaml
+from optuna.trial import TrialState
 from rl_zoo3.exp_manager import ExperimentManager
 from rl_zoo3.hyperparams_opt import HYPERPARAMS_CONVERTER
 from rl_zoo3.utils import SimpleLinearSchedule
@@ -87,7 +88,7 @@ class ZooExperimentManager(ExperimentManager):
         # rl-zoo3 applies the trial under `if self.trial_id:`, which skips trial 0: apply it here, where rl-zoo3 would,
         # under the command line's -params.
         assert self.storage is not None and self.study_name is not None
-        trial_hyperparams = self._trial_hyperparams(self.storage, self.study_name, self.trial_id)
+        trial_hyperparams = self.load_trial(self.storage, self.study_name, self.trial_id)
         custom, trial_id = self.custom_hyperparams, self.trial_id
         self.custom_hyperparams, self.trial_id = {**trial_hyperparams, **(custom or {})}, None
         try:
@@ -95,19 +96,36 @@ class ZooExperimentManager(ExperimentManager):
         finally:
             self.custom_hyperparams, self.trial_id = custom, trial_id
 
-    def _trial_hyperparams(self, storage: str, study_name: str, trial_id: int) -> dict[str, Any]:
+    def load_trial(self, storage: str, study_name: str, trial_id: int | None = None, convert: bool = True) -> dict[str, Any]:
+        """rl-zoo3's ``load_trial``: the hyperparameters of trial ``trial_id`` of a study, or of its best trial.
+
+        Opens any storage of ``--storage`` (:func:`~sb3_rpo.zoo.storage.open_storage`), and says what is wrong with the
+        study or the trial number.
+
+        :param storage: rl-zoo3's ``--storage``
+        :param study_name: the study
+        :param trial_id: the trial's number; None for the best trial
+        :param convert: turn the trial's parameters into hyperparameters of a YAML entry (the algorithm's converter)
+        :return: the hyperparameters, or with ``convert=False`` the trial's parameters
+        """
         try:
             study = optuna.load_study(storage=open_storage(storage), study_name=study_name)
         except KeyError as error:
             raise ZooConfigError(f"there is no study {study_name!r} in {storage}") from error
         trials = study.trials
-        if not 0 <= trial_id < len(trials):
+        if trial_id is None:
+            finished = [trial for trial in trials if trial.state == TrialState.COMPLETE]
+            if not finished:
+                raise ZooConfigError(f"study {study_name!r} has no finished trial yet")
+            trial = study.best_trial
+        elif 0 <= trial_id < len(trials):
+            trial = trials[trial_id]
+        else:
             raise ZooConfigError(
                 f"study {study_name!r} has {len(trials)} trials (numbers 0 to {len(trials) - 1}), no trial {trial_id}"
             )
-        trial = trials[trial_id]
         print(f"Retraining trial {trial.number} of study {study_name!r} ({trial.state.name}, value {trial.value})")
-        return HYPERPARAMS_CONVERTER[self.algo](trial.params)
+        return HYPERPARAMS_CONVERTER[self.algo](trial.params) if convert else dict(trial.params)
 
     def _check_conf_entry(self) -> None:
         if not self.config.endswith((".yml", ".yaml")):
