@@ -261,6 +261,29 @@ def test_enjoy_evaluates_the_trained_model(trained, capsys, monkeypatch):
     np.testing.assert_allclose(rewards, returns, atol=0.02)
 
 
+def test_each_command_puts_back_what_it_swapped_in_rl_zoo3(trained, tmp_path, capsys):
+    """What the bridge swaps in rl-zoo3 and SB3 for a command (docs of sb3_rpo.zoo.cli) is theirs again after it, an
+    error included."""
+    import rl_zoo3.enjoy
+    import rl_zoo3.train
+    import rl_zoo3.utils
+    import stable_baselines3.common.vec_env as sb3_vec_env
+
+    def names():
+        return (rl_zoo3.train.ExperimentManager, rl_zoo3.enjoy.create_test_env, rl_zoo3.utils.create_test_env,
+                sb3_vec_env.VecVideoRecorder)  # fmt: skip
+
+    before = names()
+    assert before[0] is ExperimentManager and before[1] is before[2]
+    folder = trained["rpo"][0]
+    assert _zoo("enjoy", "--algo", "rpo", "--env", "WarpPendulum-v0", "-f", folder, "-n", 10, "--no-render") == 0
+    assert names() == before
+    # stops inside rl-zoo3's train, with ZooExperimentManager in place
+    assert _zoo("train", "--algo", "rpo", "--env", "WarpPendulum-v0", "-f", tmp_path, "--trial-id", 0) == 2
+    assert "pass --storage and --study-name" in capsys.readouterr().err
+    assert names() == before
+
+
 def test_trained_agent_continues_a_run_from_its_checkpoint(trained, tmp_path):
     """rl-zoo3's --trained-agent: the saved RPO model goes on learning, its step count and schedule continuing."""
     saved = _run_folder(trained["rpo"][0], "rpo") / "WarpPendulum-v0.zip"

@@ -1,4 +1,4 @@
-"""rl-zoo3 and Optuna for RPO, SHAC, SAPO and PPO on the Warp envs: ``python -m sb3_rpo.zoo train|enjoy|record_video <args>``.
+"""rl-zoo3 and Optuna for RPO, SHAC, SAPO, GI-PPO and PPO on the Warp envs: ``python -m sb3_rpo.zoo <command> <args>``.
 
 The same as rl-zoo3's ``train``, ``enjoy`` and ``record_video`` (every argument of theirs works), with these differences:
 
@@ -24,7 +24,8 @@ This package only talks to the env through :mod:`warp_envs.protocol` and Gymnasi
 (the algorithm table, YAML files, env-id checks),
 :mod:`~sb3_rpo.zoo.samplers` (Optuna search spaces), :mod:`~sb3_rpo.zoo.monitor` (the batched env and its episode log),
 :mod:`~sb3_rpo.zoo.storage` (Optuna storage, trials of dead workers), :mod:`~sb3_rpo.zoo.experiment_manager`,
-:mod:`~sb3_rpo.zoo.enjoy` (enjoy, record_video, GIFs) and :mod:`~sb3_rpo.zoo.cli` (the command line).
+:mod:`~sb3_rpo.zoo.enjoy` (enjoy, record_video, GIFs), :mod:`~sb3_rpo.zoo.savefig_backend` (``--save``) and
+:mod:`~sb3_rpo.zoo.cli` (the command line, and where rl-zoo3 has no hook for the bridge).
 """
 
 try:

@@ -1,4 +1,24 @@
-"""The command line ``sb3-rpo-zoo`` (``python -m sb3_rpo.zoo``): rl-zoo3's commands with the bridge in place."""
+"""The command line ``sb3-rpo-zoo`` (``python -m sb3_rpo.zoo``): rl-zoo3's commands with the bridge in place.
+
+rl-zoo3's commands read their arguments from ``sys.argv``, which is set for each (as rl-zoo3's own ``rl_zoo3`` command
+does). The bridge goes in through rl-zoo3's public names where it has some: its algorithm tables
+(:mod:`~sb3_rpo.zoo.registration`), a subclass of its ``ExperimentManager`` that hands the batched env to rl-zoo3's
+``vec_env_class`` (:mod:`~sb3_rpo.zoo.experiment_manager`), and for ``--save`` a matplotlib backend
+(:mod:`~sb3_rpo.zoo.savefig_backend`). Where rl-zoo3 has no hook, a name its command looks up is swapped for that
+command's run (:func:`_patched`) and put back after:
+
+- ``train``: ``rl_zoo3.train.train()`` parses the command line and constructs ``ExperimentManager`` in one function,
+  with no way to name a subclass; constructing ours here would mean copying its parser of some 40 arguments, so
+  ``rl_zoo3.train.ExperimentManager`` is ours for the run.
+- ``enjoy`` and ``record_video``: the env's arguments (the run's saved ``env_kwargs`` and the command line's, render
+  mode, seed, log folder) reach only ``create_test_env``. rl-zoo3's env hook, ``ExperimentManager.default_vec_env_cls``
+  (which ``record_video`` ignores), is handed per-env constructors instead, and learning the arguments from them means
+  building a numpy copy of the simulation; so ``create_test_env`` builds differentiable ids as one batched simulation
+  (``record_video``, a script, looks it up in ``rl_zoo3.utils`` when it starts).
+- ``record_video --gif``: ``record_video`` writes with SB3's ``VecVideoRecorder``, taken by name, which writes MP4s only;
+  converting the MP4 afterwards would pass the frames through a lossy video codec, so a subclass that writes a GIF
+  stands in for it.
+"""
 
 from __future__ import annotations
 
@@ -45,6 +65,7 @@ def _peek(command: str, argv: Sequence[str]) -> argparse.Namespace:
 
 @contextlib.contextmanager
 def _patched(owner: Any, name: str, value: Any) -> Iterator[None]:
+    """``owner.name`` is ``value`` within the context, and what it was again after (an error included)."""
     previous = getattr(owner, name)
     setattr(owner, name, value)
     try:

@@ -53,7 +53,8 @@ class ZooExperimentManager(ExperimentManager):
         """rl-zoo3's ``learn``; with ``--trained-agent`` the run goes on: ``-n`` more steps, counters and schedules continued.
 
         rl-zoo3 itself restarts the step count of a loaded agent (``reset_num_timesteps=True``), so its learning-rate
-        schedule would start over and its logs and evaluations would begin again at step 0.
+        schedule would start over and its logs and evaluations would begin again at step 0. Its ``learn`` has no way to
+        pass ``learn``'s arguments, so the model's ``learn`` takes ``reset_num_timesteps=False`` for the call.
         """
         if not self.continue_training:
             super().learn(model)
