@@ -3,7 +3,7 @@
     python -m benchmarks.hand_policies [--runs benchmarks/results/study/hand ...] [--episodes 16]
 
 For every trained model under each folder of ``--runs`` (``<variant>/WarpHandReorient-v0/<algo>_seed<k>/model.zip``, as
-``benchmarks/study.py run hand`` leaves them), and for two references (uniform random actions, and zero action: the
+``python -m benchmarks.study run hand`` leaves them), and for two references (uniform random actions, and zero action: the
 hand holding still), runs ``--episodes`` deterministic episodes (one per env; start states of evaluation seed 1000,
 the same for every policy) and reports:
 

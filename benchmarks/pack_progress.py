@@ -4,7 +4,7 @@
     python -m benchmarks.pack_progress --keep     # pack, keep the loose files
 
 The logs are most of the results' bytes (8.2 MB of 15 MB before they were packed) and compress threefold (to 2.6 MB); the
-readers (``study.py report``, ``proximal_summary.py``) find a run's packed logs where none lie beside it
+readers (``benchmarks.study report``, ``benchmarks.proximal_summary``) find a run's packed logs where none lie beside it
 (``common.progress_texts``). Files already in :data:`common.PROGRESS_ARCHIVE` stay, a loose file of the same path
 replaces its packed copy. A run whose ``curve.json`` says it is unfinished is left alone: it is still writing its log
 (or will resume and write the next). The archive is written the same way for the same files (sorted, no times or

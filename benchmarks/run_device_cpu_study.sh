@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
-# The CPU runs of one figure of benchmarks/study.py on a lent device machine's cores (16 there, 2 here), in one call of at
+# The CPU runs of one figure of benchmarks.study on a lent device machine's cores (16 there, 2 here), in one call of at
 # most 10 minutes: its GPU is not used. After .gpu/b/install.sh (benchmarks/README.md, "Staging for an offline GPU machine"), from the repository root:
 #   source ~/gpu-stage/env.sh && bash benchmarks/run_device_cpu_study.sh ablation --envs WarpCartPoleSwingUp-v0
-# Extra arguments go to `study.py run`; two figures may run at once (each in its own folder). The runs go under
+# Extra arguments go to `python -m benchmarks.study run`; two figures may run at once (each in its own folder). The runs go under
 # ~/device-study/<figure>/study, which outlives the call on a warm machine (a second call of the same command resumes
 # the runs the time limit cut short, each from its last evaluation), and come back packed as $OUT/study_<figure>.tgz;
 # unpack it over benchmarks/results/ (tar -xzf ... -C benchmarks/results). The models stay out of it (3 MB each on

@@ -2,7 +2,7 @@
 # Is RPO's update proximal on the robots, and does making it so help? A first pass on the 2-core CPU:
 # WarpHopper-v0, 64 envs, 400k env steps, seeds 0 and 1, deterministic evaluations of 8 episodes every 131072 steps;
 # each variant in its own results folder (benchmarks/results/proximal/<variant>), two queues for the two cores.
-# Runs are resumable: started again, each continues from its checkpoint. Summary: benchmarks/proximal_summary.py
+# Runs are resumable: started again, each continues from its checkpoint. Summary: python -m benchmarks.proximal_summary
 set -uo pipefail
 cd "$(dirname "$0")/.."
 out=benchmarks/results/proximal
