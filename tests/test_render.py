@@ -6,6 +6,7 @@ skipped with the reason where its library is missing. ``.ci/run`` installs them.
 
 import importlib.util
 import math
+import os
 import subprocess
 import sys
 
@@ -196,17 +197,51 @@ def test_a_missing_render_library_says_what_to_install(monkeypatch):
     gymnasium.make("WarpCartPoleSwingUp-v0").close()  # without a render mode nothing is needed
 
 
-@needs_pygame
-def test_human_mode_shows_a_window(monkeypatch):
-    # SDL's dummy video driver: a real window where there is a display, none here
+def _window_pixels() -> np.ndarray:
+    """:return: ``(H, W, 3)`` what the pygame window shows now"""
+    import pygame
+
+    return np.transpose(pygame.surfarray.array3d(pygame.display.get_surface()), (1, 0, 2))
+
+
+@pytest.mark.parametrize(
+    "env_id, states, size",
+    [
+        pytest.param("WarpPendulum-v0", ([0.0, 0.0], [2.0, 0.0]), {}, marks=needs_pygame),
+        pytest.param(
+            "WarpHopper-v0",
+            ([0.0] * 12, [0.0, 0.3] + [0.0] * 4 + [0.0] * 6),
+            {"width": 64, "height": 48},
+            marks=[needs_pygame, needs_gl],
+        ),
+    ],
+    ids=["gymnasium", "mujoco"],
+)
+def test_human_mode_shows_each_states_frame_in_its_window(monkeypatch, env_id, states, size):
+    """The window shows, pixel for pixel, the rgb_array frame of the state drawn last: a window that stays blank, shows
+    a stale state or another env's would fail. Under SDL's dummy video driver the window is a surface in memory."""
     monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
     monkeypatch.setattr(rendering, "has_display", lambda: True)
-    env = gymnasium.make("WarpPendulum-v0", render_mode="human")
-    env.reset(seed=0)
-    env.step(env.action_space.sample())
-    assert env.render() is None
-    assert env.unwrapped.vector_env._renderer.env.screen is not None
-    env.close()
+    # MuJoCo's offscreen backend as without a display (import_mujoco's choice, which the patched has_display skips)
+    monkeypatch.setenv("MUJOCO_GL", os.environ.get("MUJOCO_GL", "egl"))
+    human = gymnasium.make(env_id, render_mode="human", **size).unwrapped
+    frames = gymnasium.make(env_id, render_mode="rgb_array", **size).unwrapped
+    human.reset(seed=0)
+    frames.reset(seed=0)
+    shown = []
+    for state in states:
+        human.state = state
+        frames.state = state
+        assert human.render() is None
+        expected = frames.render()
+        shown.append(_window_pixels())
+        np.testing.assert_array_equal(shown[-1], expected)
+    assert (shown[0] != shown[1]).any(), "the window must follow the state"
+    human.step(np.zeros(human.action_space.shape, dtype=np.float32))  # a step shows its new state by itself
+    frames.state = human.state
+    np.testing.assert_array_equal(_window_pixels(), frames.render(), err_msg="the window after a step")
+    human.close()
+    frames.close()
 
 
 # ------------------------------------------------------------------------------------------------
@@ -392,8 +427,6 @@ def test_warp_is_quiet_unless_asked(tmp_path):
 
 
 def _env():
-    import os
-
     return {key: value for key, value in os.environ.items() if key != "WARP_ENVS_VERBOSE"}
 
 
