@@ -20,6 +20,18 @@ RESULTS = Path(__file__).resolve().parent / "results"
 #: threefold. ``python -m benchmarks.pack_progress`` moves finished runs' loose files into it; readers look beside the
 #: run first (:func:`progress_texts`)
 PROGRESS_ARCHIVE = RESULTS / "progress.tar.xz"
+#: the columns of a per-update log that the archive keeps: those its readers use (``benchmarks.study``'s diagnostics,
+#: ``benchmarks.proximal_summary``). The other columns (rewards, losses, rates...) were three quarters of its bytes;
+#: the logs as SB3 wrote them are in ``git show bcf74c6:benchmarks/results/progress.tar.xz``.
+PACKED_COLUMNS = (
+    "time/total_timesteps",
+    "train/kl",
+    "train/rho_max",
+    "train/effective_sample_fraction",
+    "train/grad_norm_dR_du",
+    "train/skipped_nonfinite",
+    "train/excluded_envs",
+)
 _packed: dict[str, str] | None = None
 
 

@@ -1,26 +1,30 @@
 """Move the finished runs' per-update logs (SB3's ``progress*.csv``) under ``benchmarks/results/`` into one archive.
 
-    python -m benchmarks.pack_progress            # pack, then delete the loose files it packed
-    python -m benchmarks.pack_progress --keep     # pack, keep the loose files
+    python -m benchmarks.pack_progress                 # pack, then delete the loose files it packed
+    python -m benchmarks.pack_progress --keep          # pack, keep the loose files
+    python -m benchmarks.pack_progress --archive-only  # rewrite the archive alone (its columns), no loose file read
 
-The logs are most of the results' bytes (8.2 MB of 15 MB before they were packed) and compress threefold (to 2.6 MB); the
-readers (``benchmarks.study report``, ``benchmarks.proximal_summary``) find a run's packed logs where none lie beside it
-(``common.progress_texts``). Files already in :data:`common.PROGRESS_ARCHIVE` stay, a loose file of the same path
-replaces its packed copy. A run whose ``curve.json`` says it is unfinished is left alone: it is still writing its log
-(or will resume and write the next). The archive is written the same way for the same files (sorted, no times or
-owners), so packing again without changes gives the same bytes.
+The logs were most of the results' bytes (8.2 MB of 15 MB before they were packed). The archive keeps the columns its
+readers use (:data:`common.PACKED_COLUMNS`), every row and every value as SB3 wrote it, which xz packs into a quarter
+of the full logs' archive; the readers (``benchmarks.study report``, ``benchmarks.proximal_summary``) find a run's packed
+log where none lies beside it (``common.progress_texts``) and read the same numbers from it. Files already in
+:data:`common.PROGRESS_ARCHIVE` stay, a loose file of the same path replaces its packed copy. A run whose
+``curve.json`` says it is unfinished is left alone: it is still writing its log (or will resume and write the next).
+The archive is written the same way for the same files (sorted, no times or owners), so packing again without
+changes gives the same bytes.
 """
 
 from __future__ import annotations
 
 import argparse
+import csv
 import io
 import json
 import os
 import tarfile
 from pathlib import Path
 
-from benchmarks.common import PROGRESS_ARCHIVE, RESULTS, packed_progress
+from benchmarks.common import PACKED_COLUMNS, PROGRESS_ARCHIVE, RESULTS, packed_progress
 
 
 def _unfinished(run: Path) -> bool:
@@ -51,7 +55,25 @@ def loose_logs(results: Path) -> list[Path]:
     return sorted(found)
 
 
+def kept_columns(text: str) -> str:
+    """A per-update log with only the :data:`common.PACKED_COLUMNS` it has, in its own order, its values untouched.
+
+    SB3 writes every row with the whole header (a key that appears later rewrites the file), so a row's missing value
+    is an empty field, which stays one.
+    """
+    rows = list(csv.reader(io.StringIO(text)))
+    if not rows:
+        return text
+    kept = [index for index, name in enumerate(rows[0]) if name in PACKED_COLUMNS]
+    out = io.StringIO()
+    writer = csv.writer(out, lineterminator="\n")
+    writer.writerows([row[index] if index < len(row) else "" for index in kept] for row in rows)
+    return out.getvalue()
+
+
 def write_archive(texts: dict[str, str], archive: Path) -> None:
+    """Write ``texts`` (path under ``results/``: log) into ``archive`` whole or not at all, the same bytes each time."""
+    archive.parent.mkdir(parents=True, exist_ok=True)
     partial = archive.with_name(archive.name + ".partial")
     with tarfile.open(partial, "w:xz", preset=9) as tar:
         for name in sorted(texts):
@@ -63,12 +85,16 @@ def write_archive(texts: dict[str, str], archive: Path) -> None:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        prog="python -m benchmarks.pack_progress", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--keep", action="store_true", help="keep the loose files")
+    parser.add_argument("--archive-only", action="store_true", help="rewrite the archive alone, reading no loose file")
     args = parser.parse_args()
-    logs = loose_logs(RESULTS)
+    logs = [] if args.archive_only else loose_logs(RESULTS)
     texts = {name: text for name, text in packed_progress().items() if not name.startswith(NOT_KEPT)}
     texts.update({str(path.relative_to(RESULTS)): path.read_text() for path in logs})
+    texts = {name: kept_columns(text) for name, text in texts.items()}
     write_archive(texts, PROGRESS_ARCHIVE)
     raw = sum(len(text.encode()) for text in texts.values())
     print(

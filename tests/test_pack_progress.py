@@ -1,5 +1,6 @@
 """benchmarks.pack_progress moves finished runs' per-update logs into one archive, and the readers find them there
-(common.progress_texts): the same texts as the loose files, none of an unfinished run (it is still writing its log)."""
+(common.progress_texts): the columns they read, with the values of the loose files, none of an unfinished run (it is
+still writing its log)."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ import json
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -35,21 +37,56 @@ def _run(results: Path, name: str, finished: bool, logs: dict[str, str]) -> Path
     return run
 
 
+#: a per-update log as SB3 writes it: the archive keeps the columns its readers use, every row, every value as written
+FULL = "time/total_timesteps,train/loss,train/kl,rollout/ep_rew_mean\n64,0.5,0.0125,-300\n128,0.25,,-250.5\n"
+KEPT = "time/total_timesteps,train/kl\n64,0.0125\n128,\n"
+
+
 def test_finished_runs_logs_are_packed_and_read_back_unfinished_ones_left_alone(modules, monkeypatch) -> None:
     common, pack_progress, results = modules
-    done = _run(results, "a", True, {"progress.csv": "x,y\n1,2\n", "progress_to64.csv": "x,y\n0,1\n"})
-    running = _run(results, "b", False, {"progress.csv": "x,y\n5,6\n"})
-    expected = common.progress_texts(done)
-    assert expected == ["x,y\n1,2\n", "x,y\n0,1\n"]
+    done = _run(results, "a", True, {"progress.csv": FULL, "progress_to64.csv": "time/total_timesteps,x\n0,1\n"})
+    running = _run(results, "b", False, {"progress.csv": FULL})
+    assert common.progress_texts(done) == [FULL, "time/total_timesteps,x\n0,1\n"]
     monkeypatch.setattr(sys, "argv", ["pack_progress.py"])
     pack_progress.main()
     assert not list(done.glob("progress*.csv"))  # moved into the archive
     assert (running / "progress.csv").exists()  # still being written
     monkeypatch.setattr(common, "_packed", None)
-    assert common.progress_texts(done) == expected
-    assert common.progress_texts(running) == ["x,y\n5,6\n"]
+    assert common.progress_texts(done) == [KEPT, "time/total_timesteps\n0\n"]
+    assert common.progress_texts(running) == [FULL]
     # packing again without changes writes the same bytes
     first = (results / "progress.tar.xz").read_bytes()
     monkeypatch.setattr(common, "_packed", None)
     pack_progress.main()
     assert (results / "progress.tar.xz").read_bytes() == first
+
+
+def test_archive_only_trims_the_archive_and_leaves_loose_logs_alone(modules, monkeypatch) -> None:
+    common, pack_progress, results = modules
+    pack_progress.write_archive({"study/fig/a/WarpHopper-v0/rpo_seed0/progress.csv": FULL}, results / "progress.tar.xz")
+    loose = _run(results, "c", True, {"progress.csv": FULL})
+    monkeypatch.setattr(sys, "argv", ["pack_progress.py", "--archive-only"])
+    pack_progress.main()
+    monkeypatch.setattr(common, "_packed", None)
+    assert common.packed_progress() == {"study/fig/a/WarpHopper-v0/rpo_seed0/progress.csv": KEPT}
+    assert (loose / "progress.csv").read_text() == FULL
+
+
+def test_the_reports_read_the_same_numbers_from_a_packed_log(modules, monkeypatch) -> None:
+    """Every column the study's report reads is kept, and its values come back as they were."""
+    common, pack_progress, results = modules
+    from benchmarks.study.protocol import DIAGNOSTICS
+    from benchmarks.study.runs import read_progress
+
+    assert set(DIAGNOSTICS) | {"time/total_timesteps", "train/skipped_nonfinite"} <= set(common.PACKED_COLUMNS)
+    header = ["time/total_timesteps", "train/loss", *DIAGNOSTICS, "train/skipped_nonfinite", "train/excluded_envs"]
+    rows = [[str(64 * (k + 1)), "0.5", "0.01", "1.5", "0.75", "3e-05", "0", "" if k else "2"] for k in range(3)]
+    run = _run(results, "d", True, {"progress.csv": "\n".join(",".join(r) for r in [header, *rows]) + "\n"})
+    before = read_progress(run)
+    monkeypatch.setattr(sys, "argv", ["pack_progress.py"])
+    pack_progress.main()
+    monkeypatch.setattr(common, "_packed", None)
+    after = read_progress(run)
+    assert set(after) == set(before) - {"train/loss"}
+    for key, values in after.items():
+        assert np.array_equal(values, before[key], equal_nan=True), key
