@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import json
 import os
 import platform
@@ -93,6 +94,32 @@ def write_json(name: str, payload: dict[str, Any]) -> Path:
     path = RESULTS / f"{name}.json"
     path.write_text(json.dumps(payload, indent=2))
     return path
+
+
+def save_figure(fig: Any, path: Path, **savefig: Any) -> Path:
+    """Write a matplotlib figure as a PNG of at most 256 colours (:func:`small_png`), ``savefig``'s arguments as given."""
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", **savefig)
+    path.write_bytes(small_png(buffer.getvalue()))
+    return path
+
+
+def small_png(png: bytes) -> bytes:
+    """An opaque PNG with its colours cut to a palette of 256, which takes a plot a third of the bytes.
+
+    A plot has few colours but for its antialiased edges and translucent bands, whose shades the median cut keeps
+    close enough not to be seen; without dithering, flat areas stay flat. A PNG with any transparency is left as it is
+    (the palette would lose its alpha).
+    """
+    from PIL import Image
+
+    image = Image.open(io.BytesIO(png))
+    if image.mode == "RGBA" and image.getchannel("A").getextrema() != (255, 255):
+        return png
+    palette = image.convert("RGB").quantize(256, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
+    out = io.BytesIO()
+    palette.save(out, format="png", optimize=True)
+    return out.getvalue() if out.tell() < len(png) else png
 
 
 def print_table(headers: list[str], rows: list[list[Any]]) -> str:

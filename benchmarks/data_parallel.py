@@ -32,7 +32,7 @@ from typing import Any
 
 import torch
 
-from benchmarks.common import RESULTS, machine, print_table, write_json
+from benchmarks.common import RESULTS, machine, print_table, save_figure, write_json
 
 
 def _rank(rank: int, world_size: int, folder: str, config: dict[str, Any]) -> None:
@@ -176,7 +176,7 @@ def plot(records: list[dict[str, Any]], path: Path, args: argparse.Namespace) ->
     axis.set_title(f"RPO data-parallel, {args.num_envs} envs per rank, {args.device}")
     axis.legend(fontsize=8)
     figure.tight_layout()
-    figure.savefig(path, dpi=120)
+    save_figure(figure, path, dpi=120)
     print(f"wrote {path}")
 
 

@@ -28,7 +28,7 @@ import torch
 from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import VecNormalize
 
-from benchmarks.common import RESULTS, machine, print_table, write_json
+from benchmarks.common import RESULTS, machine, print_table, save_figure, write_json
 from sb3_rpo import RPO, SHAC, make_differentiable_vec_env
 from warp_envs.manipulation.hand_reorient import rotation_angle
 
@@ -144,7 +144,7 @@ def main() -> None:
     axes.set_title(f"{ENV_ID}: {args.episodes} evaluation episodes")
     axes.legend(fontsize=7)
     figure.tight_layout()
-    figure.savefig(RESULTS / "hand_policies.png", dpi=120)
+    save_figure(figure, RESULTS / "hand_policies.png", dpi=120)
     print(f"wrote {RESULTS / 'hand_policies.png'}")
 
 

@@ -41,7 +41,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.logger import configure
 from stable_baselines3.common.vec_env import VecNormalize
 
-from benchmarks.common import RESULTS, machine, print_table, write_json, zoo_entry
+from benchmarks.common import RESULTS, machine, print_table, save_figure, write_json, zoo_entry
 from sb3_rpo import GIPPO, RPO, SAPO, SHAC, make_differentiable_vec_env
 
 ALGOS: dict[str, type] = {"rpo": RPO, "shac": SHAC, "ppo": PPO, "sapo": SAPO, "gippo": GIPPO}
@@ -346,7 +346,7 @@ def plot(env_id: str, runs: list[dict], algos: list[str]) -> None:
     n_episodes = runs[0].get("eval_episodes", "?")
     fig.suptitle(f"{env_id}: {n_episodes} full episodes from fixed start states per seed", fontsize=10)
     fig.tight_layout()
-    fig.savefig(RESULTS / f"locomotion_learning_{env_id}.png", dpi=110)
+    save_figure(fig, RESULTS / f"locomotion_learning_{env_id}.png", dpi=110)
 
 
 def main() -> None:

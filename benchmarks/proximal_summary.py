@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks.common import RESULTS, machine, print_table, progress_texts, write_json
+from benchmarks.common import RESULTS, machine, print_table, progress_texts, save_figure, write_json
 
 FINAL_EVALUATIONS = 3
 
@@ -88,7 +88,7 @@ def plot(env_id: str, records: list[dict]) -> None:
     ax.legend()
     fig.tight_layout()
     path = RESULTS / f"proximal_{env_id}.png"
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     print("wrote", path)
 
 

@@ -17,7 +17,7 @@ import gymnasium
 import torch
 
 import warp_envs  # noqa: F401  (registers the envs)
-from benchmarks.common import RESULTS, machine, print_table, step_windows, write_json
+from benchmarks.common import RESULTS, machine, print_table, save_figure, step_windows, write_json
 
 CLASSIC = ("WarpPendulum-v0", "WarpCartPoleSwingUp-v0", "WarpAcrobotSwingUp-v0")
 
@@ -123,7 +123,7 @@ def plot(records: list[dict], tag: str, machine_info: dict) -> None:
     fig.suptitle(f"Warp env throughput ({machine_info.get('gpu', machine_info['cpu'])})", fontsize=9)
     fig.tight_layout()
     RESULTS.mkdir(parents=True, exist_ok=True)
-    fig.savefig(RESULTS / f"throughput_{tag}.png", dpi=120)
+    save_figure(fig, RESULTS / f"throughput_{tag}.png", dpi=120)
 
 
 if __name__ == "__main__":

@@ -38,7 +38,7 @@ one is skipped) ``--jobs`` at a time with one torch thread each, into
 ``benchmarks/results/study/<figure>/<variant>/<env>/<algo>_seed<seed>/`` (``curve.json``, ``progress.csv``, the model),
 its log beside that folder (``<algo>_seed<seed>.log``), and appends each sitting to ``<figure>/sittings.jsonl``.
 ``report`` reads every curve of the figure, finished or not (it says how many are not), prints Markdown tables and
-writes ``benchmarks/results/study_<figure>.json`` (the machine, the versions, every run's settings and curve, the
+writes ``benchmarks/results/study_<figure>.json`` (the machine, the versions, every run's settings and curve file, the
 criteria, the numbers of every table) and ``study_<figure>_*.png``. For a smoke test, ``--budget-scale 0.02`` shrinks
 every budget and cadence; such runs must go to their own ``--results`` folder (and ``report --out`` elsewhere).
 Changing a budget in :data:`protocol.ENVS` after runs have started resumes them with their linear schedules stretched over the

@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from benchmarks.common import save_figure
 from benchmarks.study.protocol import CONFIDENCE, DIAGNOSTICS, KL_LIMIT, PROFILE_TAUS, RHO_LIMIT, EnvProtocol
 from benchmarks.study.runs import read_progress
 from benchmarks.study.stats import rliable
@@ -161,9 +162,9 @@ def plot_diagnostics(figure_name: str, out: Path, envs: list[str], names: list[s
 
 
 def _save(fig: Any, path: Path) -> Path:
-    """Write ``fig`` to ``path`` and close it."""
+    """Write ``fig`` to ``path`` (a PNG of 256 colours: :func:`common.small_png`) and close it."""
     import matplotlib.pyplot as plt
 
-    fig.savefig(path, dpi=110, bbox_inches="tight")
+    save_figure(fig, path, dpi=110, bbox_inches="tight")
     plt.close(fig)
     return path

@@ -1,6 +1,6 @@
 """``report``: read every run of a figure, print its tables (:mod:`benchmarks.study.tables`), and write
-``study_<figure>.json`` (the machine, the versions, every run's settings and curve, the criteria, the numbers of every
-table) and ``study_<figure>_*.png`` (:mod:`benchmarks.study.plots`)."""
+``study_<figure>.json`` (the machine, the versions, every run's settings and the path of its curve, the criteria, the
+numbers of every table) and ``study_<figure>_*.png`` (:mod:`benchmarks.study.plots`)."""
 
 from __future__ import annotations
 
@@ -187,7 +187,11 @@ def analysis_notes(reps: int) -> dict[str, str]:
 
 
 def run_record(run: Run, variants: list[Variant]) -> dict[str, Any]:
-    """One run as the JSON's ``runs`` lists it: where it is, how it was started and trained, and its curve."""
+    """One run as the JSON's ``runs`` lists it: where it is, how it was started and trained, and where its curve is.
+
+    The curve is the run's ``curve.json`` (tracked beside the run), of which the report read the first
+    ``curve_points`` evaluations: a copy in every figure's JSON was most of the JSON's bytes.
+    """
     saved = run.saved
     return {
         "variant": run.variant,
@@ -206,7 +210,8 @@ def run_record(run: Run, variants: list[Variant]) -> dict[str, Any]:
         "machine": saved.get("machine"),
         "wall_seconds": saved.get("wall_seconds"),
         "diagnostics": run.diagnostics,
-        "curve": run.curve.tolist(),
+        "curve_file": relative(str(run.folder / "curve.json")),
+        "curve_points": len(run.curve),
     }
 
 

@@ -1,0 +1,57 @@
+"""The benchmarks package: its study's runs are started as ``python -m benchmarks.locomotion_learning`` from the root,
+and its figures are written as PNGs of 256 colours that look the same as matplotlib's."""
+
+from __future__ import annotations
+
+import io
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:  # a bare ``pytest`` puts ``tests/`` on ``sys.path``, not the root
+    sys.path.insert(0, str(ROOT))
+
+from benchmarks.common import save_figure, small_png  # noqa: E402
+from benchmarks.study.files import STUDY  # noqa: E402
+from benchmarks.study.protocol import FIGURES, protocol  # noqa: E402
+from benchmarks.study.run import Job  # noqa: E402
+
+
+def test_a_study_run_is_the_locomotion_module_run_from_the_root() -> None:
+    figure = FIGURES["classic"]
+    variant = figure.variants[0]
+    job = Job(variant, "WarpPendulum-v0", 3, protocol(figure.spec("WarpPendulum-v0")), STUDY / "classic" / variant.name)
+    assert job.command()[1:3] == ["-m", "benchmarks.locomotion_learning"]
+    assert job.shown().startswith("python -m benchmarks.locomotion_learning --env WarpPendulum-v0 --algo rpo --seed 3 ")
+    assert job.shown().endswith(" >> benchmarks/results/study/classic/rpo/WarpPendulum-v0/rpo_seed3.log 2>&1")
+
+
+def test_a_figure_is_written_with_a_palette_that_keeps_its_look(tmp_path: Path) -> None:
+    matplotlib = pytest.importorskip("matplotlib")
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from PIL import Image
+
+    fig, ax = plt.subplots(figsize=(4, 3))
+    steps = np.linspace(0, 1, 50)
+    for k in range(4):
+        ax.plot(steps, np.sin(steps * (k + 1)), marker=".")
+        ax.fill_between(steps, np.sin(steps * (k + 1)) - 0.1, np.sin(steps * (k + 1)) + 0.1, alpha=0.2)
+    full = io.BytesIO()
+    fig.savefig(full, format="png", dpi=80)
+    path = save_figure(fig, tmp_path / "figure.png", dpi=80)
+    plt.close(fig)
+    small = Image.open(path)
+    assert small.mode == "P" and len(path.read_bytes()) < len(full.getvalue())
+    original = np.asarray(Image.open(io.BytesIO(full.getvalue())).convert("RGB"), dtype=float)
+    error = np.abs(np.asarray(small.convert("RGB"), dtype=float) - original).max(axis=2)
+    # a shade here and there, on antialiased edges (the study's figures: a mean of 0.5-0.8 levels, 0.7% above 16)
+    assert error.mean() < 2 and (error > 32).mean() < 0.01
+
+    # a PNG with transparency keeps it: a palette would lose the alpha channel
+    clear = io.BytesIO()
+    Image.new("RGBA", (8, 8), (255, 0, 0, 0)).save(clear, format="png")
+    assert small_png(clear.getvalue()) == clear.getvalue()
