@@ -4,12 +4,13 @@ Importing the package registers the differentiable Warp environments (:mod:`warp
 """
 
 import warp_envs  # noqa: F401  (registers the env ids)
+from sb3_rpo.common.guards import NonFiniteTrainingError, OutlierTrainingError
+from sb3_rpo.common.policies import RPOPolicy
+from sb3_rpo.common.vec_env import SB3VecEnvAdapter, make_differentiable_vec_env
 from sb3_rpo.gippo import GIPPO
-from sb3_rpo.policies import RPOPolicy
-from sb3_rpo.rpo import RPO, NonFiniteTrainingError, OutlierTrainingError
+from sb3_rpo.rpo import RPO
 from sb3_rpo.sapo import SAPO
 from sb3_rpo.shac import SHAC
-from sb3_rpo.vec_env import SB3VecEnvAdapter, make_differentiable_vec_env
 
 MlpPolicy = RPOPolicy
 

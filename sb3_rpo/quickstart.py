@@ -21,9 +21,9 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.utils import LinearSchedule
 
+from sb3_rpo.common.vec_env import make_differentiable_vec_env
 from sb3_rpo.rpo import RPO
 from sb3_rpo.shac import SHAC
-from sb3_rpo.vec_env import make_differentiable_vec_env
 from warp_envs import set_warp_verbose
 
 #: tuned settings per (algo, env id): the quickstart's defaults, equal to hyperparams/<algo>.yml

@@ -9,7 +9,7 @@
         -m sb3_rpo.train --algo rpo --env WarpAnt-v0 --n-envs 4096
 
 Under ``torchrun`` every rank builds its own ``--n-envs`` envs on ``cuda:LOCAL_RANK`` (or the CPU, over gloo) and the
-model trains data-parallel (:mod:`sb3_rpo.data_parallel`); ``--n-timesteps`` counts the env steps of all ranks. Rank 0
+model trains data-parallel (:mod:`sb3_rpo.common.data_parallel`); ``--n-timesteps`` counts the env steps of all ranks. Rank 0
 writes the logs (SB3's stdout and ``progress.csv``, TensorBoard with ``--tensorboard``), the checkpoints and
 ``model.zip`` under ``<log-folder>/<algo>/<env>_<seed>/``. ``sb3-rpo-zoo train`` (rl-zoo3) runs one process: its
 experiment folders, evaluation envs and Optuna workers are per process, so it is not meant to be started by torchrun.

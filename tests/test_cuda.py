@@ -59,7 +59,7 @@ def test_an_iteration_waits_for_the_gpu_only_in_its_readout(algo, env_id, monkey
     copies. Two iterations, so that the first readout (which also reads the previous update's values) is included.
     """
     from sb3_rpo import SAPO, SHAC
-    from sb3_rpo.readout import DeviceReadout
+    from sb3_rpo.common.readout import DeviceReadout
 
     model = {"RPO": RPO, "SHAC": SHAC, "SAPO": SAPO}[algo]("MlpPolicy", env_id, n_envs=64, n_steps=8, device="cuda:0", seed=0,
                                              policy_kwargs={"net_arch": [64, 64]})  # fmt: skip

@@ -18,7 +18,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from toy_env import PointMassEnv
 
 from sb3_rpo import RPO, SAPO, SHAC
-from sb3_rpo.data_parallel import DataParallelError, merge_readouts, rank_seed
+from sb3_rpo.common.data_parallel import DataParallelError, merge_readouts, rank_seed
 
 pytestmark = pytest.mark.skipif(not dist.is_available() or not dist.is_gloo_available(), reason="needs torch.distributed")
 

@@ -9,7 +9,7 @@ import torch
 from toy_env import PointMassEnv
 
 from sb3_rpo import GIPPO
-from sb3_rpo.gippo import _flatten
+from sb3_rpo.gippo.gippo import _flatten
 
 SMALL = {"net_arch": [16, 16]}
 EPS32 = torch.finfo(torch.float32).eps

@@ -13,7 +13,7 @@ from stable_baselines3.common.logger import configure
 from toy_env import PointMassEnv
 
 from sb3_rpo import RPO, SHAC, NonFiniteTrainingError, OutlierTrainingError
-from sb3_rpo.policies import RPOPolicy
+from sb3_rpo.common.policies import RPOPolicy
 
 SMALL = {"net_arch": [16, 16]}
 

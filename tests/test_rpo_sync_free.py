@@ -16,9 +16,10 @@ from stable_baselines3.common.logger import configure
 from toy_env import PointMassEnv
 
 from sb3_rpo import RPO, SHAC, NonFiniteTrainingError
-from sb3_rpo.captured_critic import CRITIC_OUTPUTS, CapturedCriticUpdate, minibatch_orders
-from sb3_rpo.normalization import ObservationNormalizer
-from sb3_rpo.readout import DeviceReadout, HostArray
+from sb3_rpo.common.captured_critic import CRITIC_OUTPUTS, CapturedCriticUpdate
+from sb3_rpo.common.guards import skips_on_device
+from sb3_rpo.common.normalization import ObservationNormalizer
+from sb3_rpo.common.readout import DeviceReadout, HostArray
 
 SMALL = {"net_arch": [16, 16]}
 EPS32 = torch.finfo(torch.float32).eps
@@ -49,6 +50,8 @@ class CountEpisodes(BaseCallback):
     "algo, env, kwargs",
     [
         (RPO, "WarpPendulum-v0", {"batch_size": 16, "n_envs": 8}),
+        # target_kl's stop gates the later steps off on both paths: the same steps, then the same minibatch draws
+        (RPO, "WarpPendulum-v0", {"batch_size": 16, "n_envs": 8, "target_kl": 1e-4}),
         (SHAC, "WarpPendulum-v0", {"n_envs": 8}),
         (RPO, "toy", {}),  # one env's window is non-finite: excluded on the device
     ],
@@ -72,7 +75,9 @@ def test_sync_free_training_equals_the_eager_path_to_float32_rounding(tmp_path, 
     assert len(logged[True]) == len(logged[False]) == 5
     for fast, eager in zip(logged[True], logged[False], strict=True):
         assert fast.keys() == eager.keys()
-        for key in ("train/kl", "train/critic_loss", "train/grad_norm_dR_du", "train/excluded_envs", "train/rho_max"):
+        keys = ("train/kl", "train/critic_loss", "train/grad_norm_dR_du", "train/excluded_envs", "train/rho_max",
+                "train/policy_steps")  # fmt: skip
+        for key in keys:
             if eager[key]:
                 assert float(fast[key]) == pytest.approx(float(eager[key]), rel=1e-4, abs=1e-6), key
 
@@ -100,7 +105,7 @@ def test_a_skipped_update_leaves_weights_and_optimizer_state_alone(sync_free):
     assert torch.equal(params, _parameters(model))
     states = model.policy.actor_optimizer.state.values()
     assert all(torch.equal(before, state["step"]) for before, state in zip(steps, states, strict=True))
-    assert model._consecutive_nonfinite == 2  # both iterations counted, the last one by learn()'s final readout
+    assert model._guard.consecutive_skips == 2  # both iterations counted, the last one by learn()'s final readout
 
 
 @pytest.mark.parametrize("sync_free", [True, False])
@@ -251,7 +256,7 @@ def test_a_model_loads_and_trains_in_the_other_sync_free_mode(tmp_path, saved_sy
     loaded = RPO.load(tmp_path / "model.zip", env="WarpPendulum-v0", sync_free=not saved_sync_free)
     for optimizer in (loaded.policy.actor_optimizer, loaded.policy.critic_optimizer, loaded.ent_coef_optimizer):
         assert all(group["fused"] is (True if not saved_sync_free else None) for group in optimizer.param_groups)
-        assert loaded._skips_on_device(optimizer) is (not saved_sync_free)
+        assert skips_on_device(optimizer) is (not saved_sync_free)
     params = _parameters(loaded)
     loaded.learn(2 * 4 * 8, reset_num_timesteps=False)
     assert not torch.equal(params, _parameters(loaded))
@@ -269,7 +274,9 @@ class _EagerCapture(CapturedCriticUpdate):
 
     def _capture(self) -> None:
         self.captures += 1
-        self._orders = minibatch_orders(self.model, draw=False)
+        self._orders = self.model.rollout_buffer.critic_orders(
+            self.model.n_critic_minibatches, self.model.critic_iterations, False
+        )
         self._usable = torch.ones((), dtype=torch.bool)
         self._outputs = {name: torch.zeros(()) for name in CRITIC_OUTPUTS}
         self._found_inf = torch.zeros(())

@@ -7,7 +7,7 @@ import torch
 from toy_env import PointMassEnv
 
 from sb3_rpo import RPO, SAPO, SHAC
-from sb3_rpo.policies import squashed_gaussian_entropy_estimate
+from sb3_rpo.common.policies import squashed_gaussian_entropy_estimate
 from sb3_rpo.sapo import SAPO_POLICY_KWARGS
 
 SMALL = {"net_arch": [32, 32]}
@@ -136,8 +136,8 @@ def test_a_tuned_rpo_bonus_is_the_squashed_entropy_it_is_tuned_on():
     with torch.no_grad():
         mean, std = model.policy.distribution(obs)
     saturated = torch.full_like(mean, 6.0)  # tanh(6) = 0.99999
-    from sb3_rpo.buffers import PolicySamples
-    from sb3_rpo.policies import diagonal_gaussian_log_prob
+    from sb3_rpo.common.buffers import PolicySamples
+    from sb3_rpo.common.policies import diagonal_gaussian_log_prob
 
     samples = PolicySamples(obs, saturated, torch.zeros_like(mean), diagonal_gaussian_log_prob(saturated, mean, std), mean,
                             std, torch.ones(64))  # fmt: skip

@@ -361,7 +361,7 @@ def test_pruning_stops_a_trial_worse_than_the_median(tmp_path):
 
 
 def test_a_diverging_trial_is_pruned_not_fatal(monkeypatch):
-    from sb3_rpo.rpo import NonFiniteTrainingError
+    from sb3_rpo import NonFiniteTrainingError
 
     manager = zoo.ZooExperimentManager.__new__(zoo.ZooExperimentManager)
     manager.algo = "rpo"

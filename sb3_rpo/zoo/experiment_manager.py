@@ -17,7 +17,7 @@ from rl_zoo3.utils import SimpleLinearSchedule
 from stable_baselines3.common.utils import get_device
 from stable_baselines3.common.vec_env import VecEnv
 
-from sb3_rpo.rpo import NonFiniteTrainingError
+from sb3_rpo.common.guards import NonFiniteTrainingError
 from sb3_rpo.zoo.monitor import _handing_over, make_batched_env
 from sb3_rpo.zoo.registration import (
     DIFFERENTIABLE_ALGOS,

@@ -14,7 +14,7 @@ window and ``dR/du``; the ranks then agree on one update, so that every rank kee
   episodes of all ranks and every rank raises the same errors.
 
 One all-reduce per optimizer step and one small gather per iteration: on NCCL the all-reduces are queued on the GPU's
-stream like any kernel, so the sync-free iteration (:mod:`sb3_rpo.readout`) still reads the device once. A collective
+stream like any kernel, so the sync-free iteration (:mod:`sb3_rpo.common.readout`) still reads the device once. A collective
 that fails, because another rank died or left, raises :class:`DataParallelError` rather than hanging (gloo notices a
 closed connection at once; otherwise the process group's timeout applies).
 """
@@ -59,6 +59,55 @@ def local_rank() -> int:
     return int(os.environ.get("LOCAL_RANK", "0"))
 
 
+def rank_device(process_group: Any, device: torch.device) -> torch.device:
+    """The device of this rank: ``cuda:LOCAL_RANK`` for a CUDA device without an index when ``process_group`` (as
+    :meth:`DataParallel.join` reads it) makes this process one of several ranks, else ``device``. Decided before the
+    group is joined, so that the env can be built on that device first."""
+    if device.type != "cuda" or device.index is not None or process_group is None:
+        return device
+    if isinstance(process_group, str):
+        initialised = dist.is_available() and dist.is_initialized()
+        several = dist.get_world_size() > 1 if initialised else launched_by_torchrun()
+    else:
+        several = dist.get_world_size(process_group) > 1
+    return torch.device("cuda", local_rank()) if several else device
+
+
+class SingleProcess:
+    """The collectives of a run of one process: each is the identity, so that the algorithm calls them unconditionally
+    and a run of one process computes exactly what it would without them."""
+
+    rank = 0
+    world_size = 1
+    is_main = True
+    #: the observation statistics fold in this process's batch alone
+    sum_over_ranks = None
+
+    @staticmethod
+    def sum(tensor: torch.Tensor) -> torch.Tensor:
+        return tensor
+
+    @staticmethod
+    def any(flag: torch.Tensor) -> torch.Tensor:
+        return flag
+
+    @staticmethod
+    def weighted_mean(value: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
+        return value
+
+    @staticmethod
+    def average_gradients(params: Sequence[torch.nn.Parameter], loss: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
+        return loss
+
+    @staticmethod
+    def broadcast_from_main(tensors: Iterable[torch.Tensor]) -> None:
+        return None
+
+    @staticmethod
+    def gather(value: Any) -> list[Any]:
+        return [value]
+
+
 class DataParallel:
     """The collectives of one data-parallel training run, over ``group``.
 
@@ -74,6 +123,8 @@ class DataParallel:
         self.device = torch.device(device)
         if self.backend == "nccl" and self.device.type != "cuda":
             raise ValueError(f"the process group uses NCCL, which needs the model on a CUDA device, not {self.device}")
+        if self.device.type == "cuda":
+            torch.cuda.set_device(self.device)  # NCCL's object collectives use the current device
 
     @property
     def is_main(self) -> bool:
@@ -81,8 +132,8 @@ class DataParallel:
         return self.rank == 0
 
     @classmethod
-    def join(cls, process_group: Any, device: torch.device) -> DataParallel | None:
-        """The data parallelism that ``process_group`` asks for on ``device``, or ``None`` for a single process.
+    def join(cls, process_group: Any, device: torch.device) -> DataParallel | SingleProcess:
+        """The data parallelism that ``process_group`` asks for on ``device`` (:class:`SingleProcess` for none).
 
         :param process_group: ``"auto"`` (join the default group when it is initialised with several ranks, or create it
             when ``torchrun`` started this process: NCCL on a CUDA device, gloo otherwise, from torchrun's environment),
@@ -90,25 +141,30 @@ class DataParallel:
         :param device: the model's device
         """
         if process_group is None:
-            return None
+            return SingleProcess()
         if isinstance(process_group, str):
             if process_group != "auto":
                 raise ValueError(
                     f"process_group must be 'auto', None or a torch.distributed ProcessGroup, got {process_group!r}"
                 )
             if not dist.is_available():
-                return None
+                return SingleProcess()
             if not dist.is_initialized():
                 if not launched_by_torchrun():
-                    return None
+                    return SingleProcess()
                 backend = "nccl" if device.type == "cuda" else "gloo"
                 dist.init_process_group(backend, timeout=DEFAULT_TIMEOUT)
             group = None
         else:
             group = process_group
         if dist.get_world_size(group) <= 1:
-            return None
+            return SingleProcess()
         return cls(group, device)
+
+    @property
+    def sum_over_ranks(self) -> Callable[[torch.Tensor], torch.Tensor]:
+        """:meth:`sum`, for the observation statistics (which fold in every rank's batch)."""
+        return self.sum
 
     # ----------------------------------------------------------------------------------------------
     def _collective(self, name: str, operation: Callable[[], Any]) -> Any:

@@ -55,7 +55,7 @@ class ObservationNormalizer(nn.Module):
             window ``(H, num_envs, obs_dim)``); None for all. Applied as weights, never as an index, so that the
             update needs nothing from the host; an empty mask leaves the statistics as they are
         :param sum_over_ranks: under data parallelism, the sum of a tensor over the ranks
-            (:meth:`~sb3_rpo.data_parallel.DataParallel.sum`): every rank then folds in the batch of all ranks
+            (:meth:`~sb3_rpo.common.data_parallel.DataParallel.sum`): every rank then folds in the batch of all ranks
         """
         if not self.enabled:
             return

@@ -23,14 +23,6 @@ class PolicySamples(NamedTuple):
     discounts: torch.Tensor | None = None
 
 
-class CriticSamples(NamedTuple):
-    """A minibatch for the critic: normalised observations and their TD(lambda) targets."""
-
-    observations: torch.Tensor
-    returns: torch.Tensor
-    valid: torch.Tensor
-
-
 class DifferentiableRolloutBuffer:
     """Per-step tensors of one window of ``buffer_size`` steps of ``n_envs`` envs, on the envs' device (torch).
 
@@ -87,7 +79,7 @@ class DifferentiableRolloutBuffer:
 
     def reset(self) -> None:
         """Clear the window in place: the tensors keep their storage, so that a captured CUDA graph reading them
-        (:mod:`sb3_rpo.captured_critic`) reads each new window."""
+        (:mod:`sb3_rpo.common.captured_critic`) reads each new window."""
         for tensor in (self.observations, self.actions, self.dR_du, self.old_log_prob, self.old_mean, self.old_std,
                        self.rewards, self.discounts, self.entropy_estimates, self.next_values, self.values, self.dones,
                        self.returns):  # fmt: skip
@@ -141,12 +133,26 @@ class DifferentiableRolloutBuffer:
         )
         yield from self._batches(flat, batch_size, generator)
 
-    def critic_batches(self, n_minibatches: int, generator: torch.Generator | None = None) -> Iterator[CriticSamples]:
-        """Yield the N*H samples with their TD(lambda) targets in ``n_minibatches`` shuffled minibatches."""
-        assert self.full, "compute_td_lambda_returns() must run first"
-        flat = CriticSamples(self.observations.reshape(-1, self.obs_dim), self.returns.reshape(-1), self.valid.reshape(-1))
-        total = flat.returns.shape[0]
-        yield from self._batches(flat, max(1, total // n_minibatches), generator)
+    def critic_minibatch_size(self, n_minibatches: int) -> int:
+        """The size of each of the critic's ``n_minibatches`` minibatches of the window's N*H samples."""
+        return max(1, self.buffer_size * self.n_envs // n_minibatches)
+
+    def critic_orders(self, n_minibatches: int, n_passes: int, draw: bool = True) -> list[torch.Tensor] | None:
+        """One permutation of the window's samples per critic pass, or ``None`` when a pass is one batch.
+
+        :param n_minibatches: minibatches per pass
+        :param n_passes: critic passes (``critic_iterations``)
+        :param draw: False gives the identity instead, drawing nothing (the static tensors of a captured graph, drawn in
+            place before each replay, so that the random stream stays the one of the eager phase)
+        """
+        total = self.buffer_size * self.n_envs
+        if self.critic_minibatch_size(n_minibatches) >= total:
+            return None
+        # drawn where the samples are: a permutation drawn on the host would have to be copied over, and a copy from
+        # ordinary host memory makes the host wait for the device
+        if not draw:
+            return [torch.arange(total, device=self.device) for _ in range(n_passes)]
+        return [torch.randperm(total, device=self.device) for _ in range(n_passes)]
 
     @staticmethod
     def _batches(flat, batch_size: int | None, generator: torch.Generator | None) -> Iterator:
@@ -154,8 +160,7 @@ class DifferentiableRolloutBuffer:
         if batch_size is None or batch_size >= total:
             yield flat
             return
-        # drawn where the samples are: a permutation drawn on the host would have to be copied over, and a copy from
-        # ordinary host memory makes the host wait for the device
+        # drawn on the samples' device, as critic_orders() draws
         order = torch.randperm(total, generator=generator, device=flat[0].device)
         for start in range(0, total, batch_size):
             index = order[start : start + batch_size]

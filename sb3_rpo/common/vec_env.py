@@ -10,6 +10,8 @@ import gymnasium
 import numpy as np
 import torch
 from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.common.utils import get_device
+from stable_baselines3.common.vec_env import VecEnvWrapper, VecNormalize
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
 from warp_envs.protocol import DifferentiableVectorEnv, missing_members
@@ -158,3 +160,74 @@ def make_differentiable_vec_env(
     adapter = SB3VecEnvAdapter(env)
     adapter.seed(seed)
     return adapter
+
+
+def resolve_device(env: Any, device: torch.device | str) -> torch.device:
+    """The device a model of ``env`` lives on: ``device``, or the env's for ``"auto"``; the env's device is required.
+
+    :raises ValueError: if ``env`` lives on another device than ``device``
+    """
+    env_device = getattr(env, "device", None) if not isinstance(env, str) else None
+    if isinstance(env_device, torch.device):
+        if device == "auto":
+            return env_device
+        requested = get_device(device)
+        if requested.type != env_device.type or (requested.index not in (None, env_device.index)):
+            raise ValueError(f"the env lives on {env_device} but device={device!r}: the policy must be on the env's device")
+        return env_device
+    return get_device(device)
+
+
+def as_differentiable_vec_env(
+    env: Any, n_envs: int, device: torch.device, env_kwargs: dict[str, Any] | None = None, algorithm: str = "RPO"
+) -> SB3VecEnvAdapter | None:
+    """Turn what the user passed into the SB3 adapter of a differentiable vector env, or explain why it cannot be
+    trained on.
+
+    :param env: an env id (built natively batched), a differentiable vector env (:mod:`warp_envs.protocol`), its
+        adapter, or None
+    :param n_envs: the envs of an id
+    :param device: the device an id is built on
+    :param env_kwargs: keyword arguments of an id's constructor
+    :param algorithm: the algorithm's name, for the messages
+    :raises ValueError: for a numpy VecEnv, a wrapped env, or an object that lacks the protocol's members
+    """
+    if env is None or isinstance(env, SB3VecEnvAdapter):
+        return env
+    if isinstance(env, str):
+        return make_differentiable_vec_env(env, n_envs=n_envs, device=device, env_kwargs=env_kwargs)
+    if isinstance(env, VecEnvWrapper):
+        chain = _wrapper_chain(env)
+        if any(isinstance(wrapper, VecNormalize) for wrapper in chain):
+            raise ValueError(
+                f"{algorithm} normalises observations itself (normalize_observations=True, saved with the model); "
+                "remove the VecNormalize wrapper and pass the env directly"
+            )
+        raise ValueError(
+            f"{algorithm} steps the differentiable env directly and would bypass the wrappers "
+            f"{[type(wrapper).__name__ for wrapper in chain]}: pass the unwrapped env (episode statistics are built in)"
+        )
+    if isinstance(env, VecEnv):
+        raise ValueError(
+            f"{algorithm} needs a differentiable environment, but {type(env).__name__} steps numpy arrays and carries no "
+            "gradients. Pass a registered Warp env id (e.g. 'WarpPendulum-v0') or a warp_envs vector env."
+        )
+    missing = missing_members(env)
+    if not missing:
+        return SB3VecEnvAdapter(env)
+    hint = ""
+    spec = getattr(env, "spec", None)
+    if spec is not None and getattr(spec, "vector_entry_point", None) is not None:
+        hint = f" This is the numpy face of {spec.id!r}: pass the id itself and {algorithm} builds it batched."
+    raise ValueError(
+        f"{algorithm} needs a differentiable environment; {type(env).__name__} lacks: {', '.join(missing)}.{hint} "
+        "Pass a registered Warp env id (e.g. 'WarpPendulum-v0') or a vector env following warp_envs.protocol."
+    )
+
+
+def _wrapper_chain(env: VecEnv) -> list[VecEnv]:
+    chain = []
+    while isinstance(env, VecEnvWrapper):
+        chain.append(env)
+        env = env.venv
+    return chain

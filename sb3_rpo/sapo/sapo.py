@@ -43,7 +43,7 @@ class SAPO(RPO):
     the critics are ours to measure, not the paper's verified settings. With ``ent_coef=0.0`` SAPO's update is SHAC's
     (a test checks it, for the same critics and optimizer).
 
-    :param policy: the policy model (``"MlpPolicy"`` or :class:`~sb3_rpo.policies.RPOPolicy`)
+    :param policy: the policy model (``"MlpPolicy"`` or :class:`~sb3_rpo.common.policies.RPOPolicy`)
     :param env: a registered differentiable env id, a differentiable vector env or its SB3 adapter
     :param learning_rate: actor learning rate or schedule (default linear 2e-3 -> 1e-5)
     :param critic_learning_rate: critic learning rate or schedule (default linear 5e-4 -> 1e-5)

@@ -15,9 +15,10 @@ import torch
 from stable_baselines3.common.running_mean_std import RunningMeanStd
 from stable_baselines3.common.type_aliases import GymEnv, Schedule
 
-from sb3_rpo.buffers import DifferentiableRolloutBuffer
-from sb3_rpo.policies import diagonal_gaussian_log_prob
-from sb3_rpo.rpo import RPO, masked_mean, window_discounts
+from sb3_rpo.common.buffers import DifferentiableRolloutBuffer
+from sb3_rpo.common.policies import diagonal_gaussian_log_prob
+from sb3_rpo.common.utils import masked_mean, window_discounts
+from sb3_rpo.rpo import RPO
 from warp_envs.protocol import DifferentiableVectorEnv
 
 #: a sample's log-ratio between the alpha-policy and the rollout policy above which a minibatch's importance weights are
@@ -65,7 +66,7 @@ class GIPPO(RPO):
 
     With ``alpha = 0`` step 1 leaves the policy as it is, alpha stays 0, and the update is PPO's on the same samples.
 
-    :param policy: the policy model (``"MlpPolicy"`` or :class:`~sb3_rpo.policies.RPOPolicy`)
+    :param policy: the policy model (``"MlpPolicy"`` or :class:`~sb3_rpo.common.policies.RPOPolicy`)
     :param env: a registered differentiable env id, a differentiable vector env or its SB3 adapter
     :param learning_rate: learning rate of the PPO step (the actor's optimizer), a float or a schedule
     :param critic_learning_rate: critic learning rate or schedule
@@ -287,10 +288,8 @@ class GIPPO(RPO):
 
     def _train_actor(self, skipped: dict[str, torch.Tensor | int]) -> dict[str, torch.Tensor]:
         policy = self.policy
-        nan = torch.full((), float("nan"), device=self.device)
-        if self._no_usable_window(policy.actor_optimizer, skipped, "every env's window (gradients, returns or observations)"):
-            self._device_values.add("state/policy_epochs", torch.zeros((), device=self.device))
-            return {"actor_loss": nan, "alpha": torch.as_tensor(self.alpha, device=self.device)}
+        # with no usable env every step below is gated off (the samples all weigh 0)
+        self._count_unusable_window(skipped, "every env's window (gradients, returns or observations)")
         buffer = self.rollout_buffer
         assert self._advantages is not None
         flat = _flatten(buffer)

@@ -24,7 +24,7 @@ class SHAC(RPO):
     Each iteration backpropagates the window return through the simulation and takes one gradient step with
     it, which is exactly RPO's first epoch. Defaults follow SHAC's Ant settings (docs/algorithm.md, the baselines' settings).
 
-    :param policy: the policy model (``"MlpPolicy"`` or :class:`~sb3_rpo.policies.RPOPolicy`)
+    :param policy: the policy model (``"MlpPolicy"`` or :class:`~sb3_rpo.common.policies.RPOPolicy`)
     :param env: a registered differentiable env id, a differentiable vector env or its SB3 adapter
     :param learning_rate: actor learning rate or schedule (default linear 2e-3 -> 1e-5, as SHAC)
     :param critic_learning_rate: critic learning rate or schedule (the actor's when None)

@@ -1,114 +1,61 @@
-"""The critic phase of the sync-free RPO/SHAC iteration (docs/algorithm.md, step 5), run as it is or replayed as one
-CUDA graph.
+"""The critic phase of an RPO/SHAC iteration (docs/algorithm.md, step 5), run as it is or replayed as one CUDA graph.
 
 At a few thousand envs the critic's ``critic_iterations x n_critic_minibatches`` small steps (64 by default, each a
 forward, a backward, a gradient clip and an Adam step) cost more in Python and launch overhead than on the GPU.
 Captured once, they replay as one graph launch per iteration. What changes between iterations lives in tensors the
 graph reads: the rollout buffer (filled in place), the minibatch permutations (drawn before each replay, in the order
-the eager loop draws them), the learning rate, and whether the window was usable.
+the eager phase draws them), the learning rate, and whether the window was usable.
 
-The graph replays :func:`critic_phase`, which the sync-free path runs without a graph; a GPU test checks that both
-give the same weights. Anything that keeps a capture from working (another optimizer, a CPU device) falls back to
-that path.
+The graph replays :func:`critic_phase`, the function the eager path runs; a GPU test checks that both give the same
+weights. Anything that keeps a capture from working (another optimizer, a CPU device) falls back to the eager phase.
 """
 
 from __future__ import annotations
 
 import warnings
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import torch
 
-if TYPE_CHECKING:
-    from sb3_rpo.data_parallel import DataParallel
-    from sb3_rpo.rpo import RPO
-
+from sb3_rpo.common.guards import guarded_step, skips_on_device
+from sb3_rpo.common.utils import masked_mean
 
 CRITIC_OUTPUTS = ("loss_sum", "n_applied", "skipped_loss", "skipped_gradient")
 
 
-def minibatch_orders(model: RPO, draw: bool = True) -> list[torch.Tensor] | None:
-    """One permutation of the window's samples per critic pass, drawn as
-    :meth:`~sb3_rpo.buffers.DifferentiableRolloutBuffer.critic_batches` draws them (``None``: each pass is one batch).
-
-    :param draw: False gives the identity instead, drawing nothing (buffers for a graph, filled before each replay,
-        so that the random stream stays the one of the path without a graph)
-    """
-    buffer = model.rollout_buffer
-    total = buffer.buffer_size * buffer.n_envs
-    if max(1, total // model.n_critic_minibatches) >= total:
-        return None
-    if not draw:
-        return [torch.arange(total, device=model.device) for _ in range(model.critic_iterations)]
-    return [torch.randperm(total, device=model.device) for _ in range(model.critic_iterations)]
-
-
-def step_unless_nonfinite(
-    optimizer: torch.optim.Optimizer,
-    loss: torch.Tensor,
-    params: list[torch.nn.Parameter],
-    max_grad_norm: float,
-    gate: torch.Tensor,
-    found_inf: torch.Tensor,
-    set_to_none: bool = True,
-    data_parallel: DataParallel | None = None,
-    weight: torch.Tensor | None = None,
-) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """One clipped step of a fused Adam/AdamW, skipped on the device (its ``found_inf``, as ``torch.amp.GradScaler``
-    uses it) when the loss or the gradient is non-finite or ``gate`` is false: nothing is read on the host.
-
-    :param gate: bool 0-d tensor: whether the step may be taken at all
-    :param found_inf: the tensor handed to the optimizer as ``found_inf``, written in place
-    :param set_to_none: how the gradients are cleared first (a captured graph needs them kept, ``False``)
-    :param data_parallel: average the gradient and the loss over the ranks first, each weighted by ``weight``
-        (:meth:`~sb3_rpo.data_parallel.DataParallel.average_gradients`), so that every rank takes or skips the same step
-    :return: whether the step was applied, whether the (averaged) loss was finite, whether the gradient was
-    """
-    optimizer.zero_grad(set_to_none=set_to_none)
-    loss.backward()
-    if data_parallel is not None:
-        assert weight is not None
-        loss = data_parallel.average_gradients(params, loss, weight)
-    loss_finite = torch.isfinite(loss.detach())
-    gradient_finite = torch.isfinite(torch.nn.utils.clip_grad_norm_(params, max_grad_norm))
-    applied = loss_finite & gradient_finite & gate
-    found_inf.copy_((~applied).to(torch.float32))
-    optimizer.found_inf = found_inf  # type: ignore[attr-defined]
-    optimizer.step()
-    return applied, loss_finite, gradient_finite
-
-
 def critic_phase(
-    model: RPO,
+    model: Any,
     orders: list[torch.Tensor] | None,
     usable: torch.Tensor,
     outputs: dict[str, torch.Tensor],
     found_inf: torch.Tensor,
 ) -> None:
-    """The critic phase of the sync-free path (docs/algorithm.md, step 5): every TD(lambda) minibatch step, then the
-    Polyak update of the targets, with nothing read on the host. Run as it is, or captured in a CUDA graph.
+    """The critic phase (docs/algorithm.md, step 5): every TD(lambda) minibatch step, then the Polyak update of the
+    targets, with nothing read on the host. Run as it is, or captured in a CUDA graph.
 
     A step is applied only if its loss and gradient are finite, the window was ``usable`` and the minibatch has a valid
-    sample; the fused optimizer skips the others itself (``found_inf``). Counts and sums go into ``outputs``
-    (:data:`CRITIC_OUTPUTS`, zeroed first).
+    sample (:func:`~sb3_rpo.common.guards.guarded_step`). Counts and sums go into ``outputs`` (:data:`CRITIC_OUTPUTS`,
+    zeroed first).
 
-    :param orders: the minibatch permutations of each pass (:func:`minibatch_orders`)
+    :param model: the algorithm (its ``policy``, ``rollout_buffer``, ``data_parallel``, ``critic_iterations``,
+        ``n_critic_minibatches``, ``tau`` and ``max_grad_norm``)
+    :param orders: the minibatch permutations of each pass
+        (:meth:`~sb3_rpo.common.buffers.DifferentiableRolloutBuffer.critic_orders`)
     :param usable: bool 0-d tensor: whether any env's window was usable
     :param outputs: the phase's statistics, written in place
     :param found_inf: the optimizer's ``found_inf`` tensor, written in place before each step
     """
-    from sb3_rpo.rpo import masked_mean
-
     policy = model.policy
     optimizer = policy.critic_optimizer
     buffer = model.rollout_buffer
+    data_parallel = model.data_parallel
     observations = buffer.observations.reshape(-1, buffer.obs_dim)
     returns, valid = buffer.returns.reshape(-1), buffer.valid.reshape(-1)
     params = list(policy.critics.parameters())
     for output in outputs.values():
         output.zero_()
     total = observations.shape[0]
-    batch_size = max(1, total // model.n_critic_minibatches)
+    batch_size = buffer.critic_minibatch_size(model.n_critic_minibatches)
     for iteration in range(model.critic_iterations):
         for start in range(0, total, batch_size):
             if orders is None:
@@ -118,9 +65,9 @@ def critic_phase(
                 batch = (observations[index], returns[index], valid[index])
             loss = masked_mean((policy.values(batch[0]) - batch[1]).square(), batch[2]).sum()
             n_valid = batch[2].sum()
-            applied, loss_finite, gradient_finite = step_unless_nonfinite(
-                optimizer, loss, params, model.max_grad_norm, usable & model._has_samples(n_valid), found_inf,
-                set_to_none=False, data_parallel=model._data_parallel, weight=n_valid,
+            applied, loss_finite, gradient_finite = guarded_step(
+                optimizer, loss, params, model.max_grad_norm, usable & data_parallel.any(n_valid > 0), n_valid,
+                data_parallel, found_inf=found_inf, set_to_none=False,
             )  # fmt: skip
             outputs["loss_sum"].add_(torch.where(applied, loss.detach(), torch.zeros_like(outputs["loss_sum"])))
             outputs["n_applied"].add_(applied.to(torch.float32))
@@ -148,7 +95,7 @@ class CapturedCriticUpdate:
     :param model: the algorithm whose critic phase is captured (a CUDA device, ``sync_free`` and a fused Adam/AdamW)
     """
 
-    def __init__(self, model: RPO) -> None:
+    def __init__(self, model: Any) -> None:
         self.model = model
         self.graph: torch.cuda.CUDAGraph | None = None
         self.error: str | None = None
@@ -156,7 +103,7 @@ class CapturedCriticUpdate:
 
     def invalidate(self) -> None:
         """Forget the graph: the next update captures again. For whoever replaces what a graph reads in place but its
-        configuration cannot tell (:meth:`RPO.set_parameters <sb3_rpo.rpo.RPO.set_parameters>` loads new optimizer
+        configuration cannot tell (the algorithm's ``set_parameters`` loads new optimizer
         moments and turns the learning rate back into a float, which the old graph would never see)."""
         self.graph = None
         self._key = None
@@ -173,9 +120,10 @@ class CapturedCriticUpdate:
         return (id(model.policy), id(buffer), id(optimizer), rates, params, model.critic_iterations,
                 model.n_critic_minibatches, model.tau, model.max_grad_norm)  # fmt: skip
 
-    def run(self, skipped: dict[str, torch.Tensor | int]) -> dict[str, torch.Tensor] | None:
+    def run(self, usable: torch.Tensor, skipped: dict[str, torch.Tensor | int]) -> dict[str, torch.Tensor] | None:
         """Replay the critic phase (capturing it first if needed).
 
+        :param usable: bool 0-d tensor: whether any env's window was usable
         :param skipped: skipped-step counts of this update, to add the critic's to
         :return: the phase's statistics, or ``None`` if it cannot be captured (the caller then runs it eagerly)
         """
@@ -196,7 +144,7 @@ class CapturedCriticUpdate:
                 )
                 return None
         self._draw_orders()
-        self._usable.copy_(self.model._window_usable)
+        self._usable.copy_(usable)
         assert self.graph is not None
         self.graph.replay()
         return critic_statistics(self._outputs, skipped)
@@ -213,13 +161,15 @@ class CapturedCriticUpdate:
         policy = model.policy
         device = model.device
         optimizer = policy.critic_optimizer
-        if device.type != "cuda" or not model._skips_on_device(optimizer):
-            raise RuntimeError("a CUDA device, sync_free and a fused Adam/AdamW are needed")
-        self._orders = minibatch_orders(model, draw=False)  # static from now on: drawn in place before each replay
+        if device.type != "cuda" or not skips_on_device(optimizer):
+            raise RuntimeError("a CUDA device and a fused Adam/AdamW are needed")
+        # static from now on: drawn in place before each replay
+        # static from now on: drawn in place before each replay
+        self._orders = model.rollout_buffer.critic_orders(model.n_critic_minibatches, model.critic_iterations, draw=False)
         self._usable = torch.ones((), dtype=torch.bool, device=device)
         self._outputs = {name: torch.zeros((), device=device) for name in CRITIC_OUTPUTS}
         self._found_inf = torch.zeros((), device=device)
-        # A captured Adam step reads its learning rate from a tensor (filled by RPO._update_learning_rates).
+        # A captured Adam step reads its learning rate from a tensor (filled by the algorithm's learning-rate update).
         for group in optimizer.param_groups:
             group["capturable"] = True
             if not isinstance(group["lr"], torch.Tensor):

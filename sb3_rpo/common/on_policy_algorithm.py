@@ -1,0 +1,689 @@
+"""The differentiable rollout that RPO, SHAC, SAPO and GI-PPO share (docs/algorithm.md, steps 1-3), with what every
+one of them needs around it: the env, seeding, saving and loading, data parallelism and the iteration's readout.
+
+Like SB3's ``OnPolicyAlgorithm`` for PPO: the subclass writes ``train()``, this class collects the rollouts.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from typing import Any, ClassVar, TypeVar
+
+import numpy as np
+import torch
+from gymnasium import spaces
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.buffers import RolloutBuffer
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.logger import Logger
+from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
+from stable_baselines3.common.utils import FloatSchedule, get_device
+from stable_baselines3.common.vec_env import VecEnv
+
+from sb3_rpo.common.buffers import DifferentiableRolloutBuffer
+from sb3_rpo.common.data_parallel import DataParallel, SingleProcess, merge_readouts, rank_device, rank_seed
+from sb3_rpo.common.guards import (
+    ALL_OUTLIERS,
+    NON_FINITE_ACTIONS,
+    NonFiniteTrainingError,
+    TrainingGuard,
+    dR_du_outliers,
+    finite_windows,
+    guarded_step,
+    step_explained,
+)
+from sb3_rpo.common.policies import RPOPolicy, diagonal_gaussian_log_prob, squashed_gaussian_entropy_estimate
+from sb3_rpo.common.readout import DeviceReadout, HostArray
+from sb3_rpo.common.utils import detached, kept_optimizer_modes, window_discounts, window_returns
+from sb3_rpo.common.vec_env import SB3VecEnvAdapter, as_differentiable_vec_env, make_differentiable_vec_env, resolve_device
+from warp_envs.protocol import DifferentiableVectorEnv
+
+SelfDifferentiableOnPolicyAlgorithm = TypeVar("SelfDifferentiableOnPolicyAlgorithm", bound="DifferentiableOnPolicyAlgorithm")
+
+
+class DifferentiableOnPolicyAlgorithm(OnPolicyAlgorithm):
+    """The base of the algorithms that learn from a differentiable rollout: each iteration runs a window of
+    ``n_steps`` steps through the simulation as one graph, takes ``dR/du`` of every step in one backward pass, and
+    hands the buffer to the subclass's ``train()``.
+
+    :param policy: the policy model (``"MlpPolicy"`` or :class:`~sb3_rpo.common.policies.RPOPolicy`)
+    :param env: a registered differentiable env id, a differentiable vector env or its SB3 adapter
+    :param learning_rate: actor learning rate or schedule
+    :param critic_learning_rate: critic learning rate or schedule (the actor's when None)
+    :param n_steps: window length H
+    :param n_envs: number of envs when ``env`` is an id
+    :param gamma: discount factor
+    :param gae_lambda: lambda of the TD(lambda) critic targets
+    :param ent_coef: the entropy temperature (its meaning is the subclass's)
+    :param max_grad_norm: gradient-norm clip of every optimizer step
+    :param normalize_observations: normalise observations by running statistics inside the policy
+    :param bootstrap_value_limit: larger or non-finite bootstrap values are zeroed and counted
+    :param dR_du_outlier_ratio: envs whose per-step ``|dR/du|`` exceeds this multiple of the window's median are left
+        out of the window's updates; ``None`` keeps every finite window
+    :param max_consecutive_nonfinite: skipped iterations in a row before raising
+    :param sync_free: read the iteration's decisions once per window instead of where they are made
+    :param process_group: ``"auto"``, ``None`` or a ``torch.distributed`` process group, joined in :meth:`_setup_model`
+        (so that :meth:`load` can pass its own)
+    :param env_kwargs: keyword arguments of the env's constructor when ``env`` is an id
+    :param stats_window_size: window size of the rollout logging (episodes)
+    :param tensorboard_log: the log location for tensorboard
+    :param policy_kwargs: additional arguments of the policy
+    :param verbose: verbosity level
+    :param seed: seed of the random generators
+    :param device: device of the policy (``"auto"``: the env's)
+
+    :class:`~sb3_rpo.rpo.RPO` documents each of them in full.
+    """
+
+    policy_aliases: ClassVar[dict[str, type[RPOPolicy]]] = {"MlpPolicy": RPOPolicy}
+    policy: RPOPolicy
+    rollout_buffer: DifferentiableRolloutBuffer  # type: ignore[assignment]
+    #: SAPO's soft return (set by a subclass that has it)
+    entropy_in_return: bool = False
+
+    def __init__(
+        self,
+        policy: str | type[RPOPolicy],
+        env: GymEnv | str | DifferentiableVectorEnv | None,
+        learning_rate: float | Schedule,
+        critic_learning_rate: float | Schedule | None,
+        n_steps: int,
+        n_envs: int,
+        gamma: float,
+        gae_lambda: float,
+        ent_coef: float | str,
+        max_grad_norm: float,
+        normalize_observations: bool,
+        bootstrap_value_limit: float,
+        dR_du_outlier_ratio: float | None,
+        max_consecutive_nonfinite: int,
+        sync_free: bool,
+        process_group: Any,
+        env_kwargs: dict[str, Any] | None,
+        stats_window_size: int,
+        tensorboard_log: str | None,
+        policy_kwargs: dict[str, Any] | None,
+        verbose: int,
+        seed: int | None,
+        device: torch.device | str,
+    ) -> None:
+        if dR_du_outlier_ratio is not None and not dR_du_outlier_ratio > 1.0:
+            raise ValueError(f"dR_du_outlier_ratio must be above 1 or None, got {dR_du_outlier_ratio}")
+        self.env_kwargs = env_kwargs or {}
+        self.process_group = process_group
+        device = rank_device(process_group, resolve_device(env, device))
+        env = as_differentiable_vec_env(env, n_envs, device, self.env_kwargs, algorithm=type(self).__name__)
+        super().__init__(
+            policy,
+            env,  # type: ignore[arg-type]
+            learning_rate=learning_rate,
+            n_steps=n_steps,
+            gamma=gamma,
+            gae_lambda=gae_lambda,
+            ent_coef=ent_coef,
+            vf_coef=0.0,
+            max_grad_norm=max_grad_norm,
+            use_sde=False,
+            sde_sample_freq=-1,
+            stats_window_size=stats_window_size,
+            tensorboard_log=tensorboard_log,
+            monitor_wrapper=False,
+            policy_kwargs=policy_kwargs,
+            verbose=verbose,
+            seed=seed,
+            device=device,
+            _init_setup_model=False,
+            supported_action_spaces=(spaces.Box,),
+        )
+        self.critic_learning_rate = critic_learning_rate
+        self.normalize_observations = normalize_observations
+        self.bootstrap_value_limit = bootstrap_value_limit
+        self.dR_du_outlier_ratio = dR_du_outlier_ratio
+        self.max_consecutive_nonfinite = max_consecutive_nonfinite
+        self.sync_free = sync_free
+        # SB3's count of updates (train/n_updates), in PPO's unit: the policy epochs in which at least one gradient step
+        # was taken, counted on the device and brought up to date by each readout.
+        self._n_updates = 0
+        self._data_parallel: DataParallel | SingleProcess = SingleProcess()
+        self._guard = TrainingGuard(type(self).__name__, 1, dR_du_outlier_ratio, max_consecutive_nonfinite)
+        self._last_obs_tensor: torch.Tensor | None = None
+        self._rollout_stats: dict[str, float] = {}
+        self._window_usable: torch.Tensor | None = None
+        self._window_only_outliers: torch.Tensor | None = None
+        self._device_values = DeviceReadout()
+        self._ranks_go_on = True
+
+    @property
+    def data_parallel(self) -> DataParallel | SingleProcess:
+        """The collectives the updates call (:mod:`sb3_rpo.common.data_parallel`; the identity for one process)."""
+        return self._data_parallel
+
+    @property
+    def world_size(self) -> int:
+        """How many processes train this model together (1 without data parallelism)."""
+        return self._data_parallel.world_size
+
+    @property
+    def is_main_process(self) -> bool:
+        """Whether this process logs, saves and runs the callbacks (rank 0, or the only process)."""
+        return self._data_parallel.is_main
+
+    @property
+    def estimates_entropy(self) -> bool:
+        """Whether each window records ``-log pi(a|s)`` of its actions (for the soft return or the temperature)."""
+        return False
+
+    def entropy_coefficient(self) -> torch.Tensor | float:
+        """The entropy temperature of the window's soft return (0 without one)."""
+        return 0.0
+
+    # Environment handling
+    @staticmethod
+    def _wrap_env(env: GymEnv, verbose: int = 0, monitor_wrapper: bool = True) -> VecEnv:
+        # Used by set_env() and load(): accept the same envs as the constructor (ids are handled there).
+        device = getattr(env, "device", torch.device("cpu"))
+        adapter = as_differentiable_vec_env(env, n_envs=1, device=device)
+        return BaseAlgorithm._wrap_env(adapter, verbose, monitor_wrapper)  # type: ignore[arg-type]
+
+    def set_env(self, env: GymEnv | str | DifferentiableVectorEnv, force_reset: bool = True) -> None:
+        """Set a new env (an id is built with the model's ``n_envs`` on its device); spaces and ``n_envs`` must match."""
+        adapter = as_differentiable_vec_env(env, self.n_envs, self.device, self.env_kwargs, type(self).__name__)
+        assert adapter is not None
+        if adapter.device != self.device:
+            raise ValueError(f"the env lives on {adapter.device} but the model on {self.device}")
+        super().set_env(adapter, force_reset=force_reset)
+        if force_reset:
+            self._last_obs_tensor = None
+
+    @classmethod
+    def load(  # type: ignore[override]
+        cls: type[SelfDifferentiableOnPolicyAlgorithm],
+        path: str,
+        env: GymEnv | str | DifferentiableVectorEnv | None = None,
+        device: torch.device | str = "auto",
+        custom_objects: dict[str, Any] | None = None,
+        print_system_info: bool = False,
+        force_reset: bool = True,
+        process_group: Any = "auto",
+        **kwargs: Any,
+    ) -> SelfDifferentiableOnPolicyAlgorithm:
+        """Load a model; ``env`` may be an id (built with the saved ``n_envs``), a vector env or its adapter.
+
+        :param process_group: as the constructor's: under ``torchrun`` the loaded model trains data-parallel, so that every
+            rank must load it; ``None`` loads it into this process alone (e.g. to evaluate it on rank 0)
+        """
+        if isinstance(env, str):
+            from stable_baselines3.common.save_util import load_from_zip_file
+
+            data, _, _ = load_from_zip_file(path, device="cpu", custom_objects=custom_objects)
+            assert data is not None
+            env = make_differentiable_vec_env(
+                env, n_envs=data["n_envs"], device=get_device(device), env_kwargs=data.get("env_kwargs")
+            )
+        elif env is not None and not isinstance(env, (SB3VecEnvAdapter, VecEnv)) and device == "auto":
+            device = getattr(env, "device", device)
+        # SB3's load sets the keyword arguments on the model before _setup_model(), where the group is joined
+        return super().load(
+            path,
+            env=env,
+            device=device,
+            custom_objects=custom_objects,
+            print_system_info=print_system_info,
+            force_reset=force_reset,
+            process_group=process_group,
+            **kwargs,
+        )
+
+    @property
+    def torch_env(self) -> DifferentiableVectorEnv:
+        """The differentiable vector env the rollouts step."""
+        if self.env is None:
+            raise RuntimeError("this model has no env: pass one to the constructor, set_env() or load()")
+        return self.env.torch_env  # type: ignore[attr-defined]
+
+    # Setup, saving
+    def _setup_model(self) -> None:
+        self._data_parallel = DataParallel.join(self.process_group, self.device)
+        self._guard = TrainingGuard(
+            type(self).__name__,
+            self.n_envs * self.world_size,
+            self.dR_du_outlier_ratio,
+            self.max_consecutive_nonfinite,
+            warns=self.is_main_process,
+        )
+        self._setup_lr_schedule()
+        self.critic_lr_schedule = FloatSchedule(
+            self.learning_rate if self.critic_learning_rate is None else self.critic_learning_rate
+        )
+        self.set_random_seed(self._setup_seed())
+        policy_kwargs = {
+            "normalize_observations": self.normalize_observations,
+            "fused_optimizer": self.sync_free,
+            **self.policy_kwargs,
+        }
+        self.policy = self.policy_class(  # type: ignore[assignment]
+            self.observation_space,
+            self.action_space,
+            self.lr_schedule,
+            critic_lr_schedule=self.critic_lr_schedule,
+            **policy_kwargs,
+        )
+        self.policy = self.policy.to(self.device)
+        obs_dim = int(np.prod(self.observation_space.shape))
+        action_dim = int(np.prod(self.action_space.shape))
+        self.rollout_buffer = DifferentiableRolloutBuffer(
+            self.n_steps, self.n_envs, obs_dim, action_dim, self.device, gamma=self.gamma, gae_lambda=self.gae_lambda
+        )
+        # every rank starts from rank 0's weights, target critics and observation statistics
+        self._data_parallel.broadcast_from_main([*self.policy.parameters(), *self.policy.buffers()])
+
+    def _setup_seed(self) -> int | None:
+        """The seed :meth:`_setup_model` seeds the generators and the env with: ``seed`` for a model that has taken no
+        steps; for a loaded one that has, a seed derived from ``(seed, num_timesteps)``. Re-seeding a resumed run with
+        ``seed`` itself would replay the noise and the start states of its first window; the derived seed continues it
+        with fresh randomness that still depends on the checkpoint only (two loads of it continue identically)."""
+        if self.seed is None or self.num_timesteps == 0:
+            return self.seed
+        # below 2^31: a valid numpy seed
+        return int(np.random.SeedSequence([self.seed, self.num_timesteps]).generate_state(1)[0]) >> 1
+
+    def set_random_seed(self, seed: int | None = None) -> None:
+        """Seed the random generators and the env; rank ``r`` of a data-parallel run takes its own seed
+        (:func:`~sb3_rpo.common.data_parallel.rank_seed`: ``seed`` on rank 0, a stream spawned from it on the others)."""
+        super().set_random_seed(None if seed is None else rank_seed(seed, self._data_parallel.rank))
+
+    def save(self, path: Any, exclude: Any = None, include: Any = None) -> None:
+        """Save the model (SB3's ``save``); under data parallelism only rank 0 writes (the ranks' weights are the same)."""
+        if self.is_main_process:
+            super().save(path, exclude=exclude, include=include)
+
+    def set_parameters(
+        self,
+        load_path_or_dict: str | dict[str, torch.Tensor],
+        exact_match: bool = True,
+        device: torch.device | str = "auto",
+    ) -> None:
+        with kept_optimizer_modes(self._optimizers()):
+            super().set_parameters(load_path_or_dict, exact_match=exact_match, device=device)
+
+    def _optimizers(self) -> list[torch.optim.Optimizer]:
+        """The optimizers saved with the model."""
+        return [self.policy.actor_optimizer, self.policy.critic_optimizer]
+
+    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
+        return ["policy", "policy.actor_optimizer", "policy.critic_optimizer"], []
+
+    def _excluded_save_params(self) -> list[str]:
+        return [
+            *super()._excluded_save_params(),
+            "process_group",
+            "_last_obs_tensor",
+            "_last_obs",
+            "_last_episode_starts",
+            "_rollout_stats",
+            "_window_usable",
+            "_window_only_outliers",
+            "_guard",
+            "_device_values",
+            "_data_parallel",
+            "_ranks_go_on",
+        ]
+
+    def _setup_learn(
+        self,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        reset_num_timesteps: bool = True,
+        tb_log_name: str = "run",
+        progress_bar: bool = False,
+    ) -> tuple[int, BaseCallback]:
+        resets = reset_num_timesteps or self._last_obs is None or self._last_obs_tensor is None
+        if resets:
+            self._last_obs = None
+        if not self.is_main_process:
+            # rank 0 logs for all ranks; the others write nothing (no folders, no tensorboard runs)
+            self.set_logger(Logger(folder=None, output_formats=[]))
+        total_timesteps, callback = super()._setup_learn(
+            total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar
+        )
+        if resets:
+            self._last_obs_tensor = self.env.last_obs_tensor  # type: ignore[union-attr]
+        return total_timesteps, callback
+
+    def learn(
+        self: SelfDifferentiableOnPolicyAlgorithm,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        log_interval: int = 1,
+        tb_log_name: str = "run",
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfDifferentiableOnPolicyAlgorithm:
+        """SB3's ``learn``; under data parallelism ``total_timesteps`` counts the steps of all ranks, and the callbacks and
+        the progress bar run on rank 0 only (its stops reach the other ranks at the end of the window)."""
+        if not self.is_main_process:
+            callback, progress_bar = None, False
+        self._guard.max_consecutive_nonfinite = self.max_consecutive_nonfinite
+        self._guard.dR_du_outlier_ratio = self.dR_du_outlier_ratio
+        super().learn(total_timesteps, callback, log_interval, tb_log_name, reset_num_timesteps, progress_bar)
+        # The last update's statistics and skipped steps, which no later window's readout will read.
+        self._read_device_values()
+        self._guard.outlier_summary()
+        return self
+
+    # Rollout: steps 1-3
+    def collect_rollouts(  # type: ignore[override]
+        self,
+        env: VecEnv,
+        callback: BaseCallback,
+        rollout_buffer: DifferentiableRolloutBuffer | RolloutBuffer,
+        n_rollout_steps: int,
+    ) -> bool:
+        """Run one differentiable window of ``n_rollout_steps`` steps, then take ``dR/du`` of every step in one
+        backward pass and fill the buffer (docs/algorithm.md, steps 1-3).
+
+        :return: False if a callback stopped training
+        """
+        assert self._last_obs_tensor is not None, "no previous observation: call learn()"
+        assert isinstance(rollout_buffer, DifferentiableRolloutBuffer)
+        torch_env = self.torch_env
+        # With sync_free the env does not read each step's actions back to check them (a wait per step): the window's
+        # actions are checked together in the iteration's readout, before anything is trained on them.
+        unchecked = self.sync_free and bool(getattr(torch_env, "check_finite", False))
+        if unchecked:
+            torch_env.check_finite = False  # type: ignore[attr-defined]
+        try:
+            return self._run_window(torch_env, callback, rollout_buffer, n_rollout_steps)
+        finally:
+            if unchecked:
+                torch_env.check_finite = True  # type: ignore[attr-defined]
+
+    def _run_window(
+        self,
+        torch_env: DifferentiableVectorEnv,
+        callback: BaseCallback,
+        rollout_buffer: DifferentiableRolloutBuffer,
+        n_rollout_steps: int,
+    ) -> bool:
+        policy = self.policy
+        policy.set_training_mode(False)
+        rollout_buffer.reset()
+        callback.on_rollout_start()
+        env_dtype = getattr(torch_env, "dtype", torch.float32)
+
+        # Step 1: the window starts a new graph from the current state.
+        torch_env.start_gradient_window()
+        obs = self._last_obs_tensor.detach()
+        actions_u: list[torch.Tensor] = []
+        rewards: list[torch.Tensor] = []
+        final_obs: list[torch.Tensor] = []
+        raw_obs: list[torch.Tensor] = []
+        normalized_obs_t: list[torch.Tensor] = []
+        dones_t: list[torch.Tensor] = []
+        terminated_t: list[torch.Tensor] = []
+        episodes: list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]] = []
+        # the window's temperature, also the one its policy epochs use: the tuned one moves after them (train())
+        alpha = self.entropy_coefficient()
+        # Under data parallelism a callback's stop waits for the window's end, where the ranks agree on it: a rank that
+        # left the window early would leave the others waiting in a collective.
+        callbacks_go_on = True
+        with torch.enable_grad():
+            for step in range(n_rollout_steps):
+                normalized_obs = policy.normalize(obs.to(torch.float32))
+                mean, std = policy.distribution(normalized_obs)
+                # reparameterised sample u = mu + sigma * eps, kept in the graph
+                u = mean + std * self.exploration_noise(mean)
+                action = policy.squash(u).to(env_dtype)
+                next_obs, reward, terminated, truncated, info = step_explained(torch_env, action, obs, step)
+                done = terminated | truncated
+                self.num_timesteps += torch_env.num_envs * self.world_size
+                reward = reward.to(torch.float32)
+                if self.estimates_entropy:
+                    entropy = squashed_gaussian_entropy_estimate(u, mean, std, policy.log_action_scale)
+                    rollout_buffer.entropy_estimates[step] = entropy.detach()
+                    if self.entropy_in_return:
+                        reward = reward + alpha * entropy  # SAPO's soft reward, differentiated like the reward
+
+                rollout_buffer.observations[step] = normalized_obs.detach()
+                rollout_buffer.actions[step] = u.detach()
+                rollout_buffer.old_mean[step] = mean.detach()
+                rollout_buffer.old_std[step] = std.detach()
+                rollout_buffer.old_log_prob[step] = diagonal_gaussian_log_prob(u.detach(), mean.detach(), std.detach())
+                rollout_buffer.rewards[step] = reward.detach()
+                rollout_buffer.dones[step] = done
+                actions_u.append(u)
+                rewards.append(reward)
+                final_obs.append(info.get("final_obs", next_obs))
+                raw_obs.append(obs.detach())
+                normalized_obs_t.append(normalized_obs)
+                dones_t.append(done)
+                terminated_t.append(terminated)
+                if "episode" in info:
+                    episodes.append((info["episode"]["r"], info["episode"]["l"], info["_episode"]))
+
+                # SB3 hands callbacks numpy dones; read from the device only if a callback looks at them.
+                dones = HostArray(done) if self.sync_free else done.cpu().numpy()
+                callback.update_locals(locals())
+                if callbacks_go_on and not callback.on_step():
+                    if self.world_size > 1:
+                        callbacks_go_on = False
+                    else:
+                        # Stopped inside the window: the next learn() goes on from where the env is now, with the
+                        # episodes that ended so far counted; no update from a partial window.
+                        self._add_window_checks(rollout_buffer.actions[: step + 1], raw_obs)
+                        self._end_window(torch_env, next_obs, dones, episodes, callback, locals())
+                        return False
+                obs = next_obs
+
+            # Step 2: window return with the target critic's bootstrap at every episode or window end.
+            next_values = policy.target_values(policy.normalize(torch.stack(final_obs).to(torch.float32)))
+            unusable = ~torch.isfinite(next_values) | (next_values.abs() > self.bootstrap_value_limit)
+            next_values = torch.where(unusable | torch.stack(terminated_t), torch.zeros_like(next_values), next_values)
+            discounts = window_discounts(torch.stack(dones_t), self.gamma)
+            returns = window_returns(torch.stack(rewards), next_values, torch.stack(dones_t), self.gamma, discounts)
+            objective = self._window_objective(returns, rewards, next_values, dones_t, normalized_obs_t)
+            # Step 3: one backward pass gives the total derivative dR/du_t of every step; nothing reaches .grad.
+            dR_du = torch.autograd.grad(objective.sum(), actions_u)
+
+        rollout_buffer.dR_du.copy_(torch.stack(dR_du))
+        rollout_buffer.next_values.copy_(next_values.detach())
+        rollout_buffer.discounts.copy_(discounts)
+        with torch.no_grad():
+            rollout_buffer.values.copy_(policy.values(rollout_buffer.observations).mean(dim=0))
+        rollout_buffer.compute_td_lambda_returns()
+        self._exclude_unusable_envs(rollout_buffer, returns.detach(), torch.stack(raw_obs), unusable)
+        if self.world_size > 1:
+            self._device_values.add("check/callbacks_go_on", torch.tensor(callbacks_go_on))
+        self._end_window(torch_env, obs, dones, episodes, callback, locals())
+        if not self._ranks_go_on:
+            return False  # a callback of some rank stopped training: no update from this window on any rank
+        callback.on_rollout_end()
+        return True
+
+    def _window_objective(
+        self,
+        returns: torch.Tensor,
+        rewards: list[torch.Tensor],
+        next_values: torch.Tensor,
+        dones: list[torch.Tensor],
+        observations: list[torch.Tensor],
+    ) -> torch.Tensor:
+        """The ``(N,)`` per-env objective whose derivative in every action the window caches as ``dR_du``: RPO's and
+        SHAC's is the window return itself. A subclass that learns from another derivative (GI-PPO's of the advantage)
+        returns its own objective from the same graph.
+
+        :param returns: ``(N,)`` window returns (:func:`~sb3_rpo.common.utils.window_returns`)
+        :param rewards: each step's ``(N,)`` rewards, in the graph
+        :param next_values: ``(H, N)`` target values after each step (0 after a termination), in the graph
+        :param dones: each step's ``(N,)`` episode ends
+        :param observations: each step's ``(N, obs_dim)`` normalised observations the actions were taken in, in the graph
+        """
+        return returns
+
+    def exploration_noise(self, mean: torch.Tensor) -> torch.Tensor:
+        """The standard normal noise ``eps`` of the window's samples ``u = mu + sigma * eps`` (one draw per step, of
+        ``mean``'s shape, from torch's generator of ``mean``'s device)."""
+        return torch.randn_like(mean)
+
+    def _exclude_unusable_envs(
+        self, rollout_buffer: DifferentiableRolloutBuffer, returns: torch.Tensor, raw: torch.Tensor, unusable: torch.Tensor
+    ) -> None:
+        """Leave out of this window's updates every env whose window is unusable; fold the others' observations in.
+
+        An env whose window produced a non-finite value anywhere (a blown-up simulation, an exploding gradient), an
+        observation beyond :data:`~sb3_rpo.common.guards.OBSERVATION_LIMIT` or an outlying ``|dR/du|`` is excluded; the
+        others still learn. All on the device, as masks: which envs were excluded is read with the iteration's readout.
+
+        :param returns: ``(N,)`` window returns
+        :param raw: ``(H, N, ...)`` raw observations of the window
+        :param unusable: ``(H, N)`` bootstrap values that were zeroed
+        """
+        self._add_window_checks(rollout_buffer.actions, raw)  # before the exclusion overwrites the excluded actions
+        finite_envs = finite_windows(rollout_buffer, returns, raw)
+        outlier_envs, max_over_median = dR_du_outliers(rollout_buffer.dR_du, finite_envs, self.dR_du_outlier_ratio)
+        usable = finite_envs & ~outlier_envs
+        rollout_buffer.exclude_envs(~usable)
+        data_parallel = self._data_parallel
+        # whether any env of any rank can be learnt from: the ranks skip or take their updates together
+        self._window_usable = data_parallel.any(usable.any())
+        # nothing usable although every value was finite: the outlier guard alone left every env out, a skip of its own
+        self._window_only_outliers = ~self._window_usable & ~data_parallel.any(~finite_envs.all())
+        valid = rollout_buffer.valid
+        n_valid = valid.sum()
+        nan = torch.full_like(n_valid, float("nan"))
+        values = self._device_values
+        values.add("train/bootstrap_zeroed", unusable.sum())
+        grad_norm = (rollout_buffer.dR_du.norm(dim=-1) * valid).sum() / n_valid.clamp(min=1.0)
+        values.add("train/grad_norm_dR_du", torch.where(n_valid > 0, grad_norm, nan))
+        values.add("train/dR_du_max_over_median", max_over_median)
+        window_return = torch.where(usable, returns, torch.zeros_like(returns)).sum() / usable.sum().clamp(min=1)
+        values.add("train/window_return", torch.where(usable.any(), window_return, nan))
+        values.add("train/excluded_envs", (~usable).sum())
+        values.add("train/excluded_envs_dR_du_outlier", outlier_envs.sum())
+        # Frozen during the rollout, updated after it (docs/algorithm.md, step 1), from the usable windows only: one
+        # blown-up env's observations would otherwise inflate the running variance for the rest of training.
+        self.policy.obs_normalizer.update(raw, mask=usable, sum_over_ranks=data_parallel.sum_over_ranks)
+
+    def _add_window_checks(self, actions: torch.Tensor, raw_obs: torch.Tensor | list[torch.Tensor]) -> None:
+        """Whether the window's actions and the observations they came from were finite, for the readout to check
+        (the env does not check actions itself when ``sync_free`` holds)."""
+        observations = torch.stack(raw_obs) if isinstance(raw_obs, list) else raw_obs
+        self._device_values.add("check/actions_finite", torch.isfinite(actions).all())
+        self._device_values.add("check/observations_finite", torch.isfinite(observations).all())
+
+    def _end_window(
+        self,
+        torch_env: DifferentiableVectorEnv,
+        obs: torch.Tensor,
+        dones: np.ndarray | HostArray,
+        episodes: list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]],
+        callback: BaseCallback,
+        rollout_locals: dict[str, Any],
+    ) -> None:
+        """Close a window (whole or stopped by a callback): the iteration's readout, the next start, no graph kept.
+
+        Once dR/du is taken, the window's graph (every step's tape and buffers) must not outlive it through the carried
+        state or the callback's locals.
+        """
+        torch_env.start_gradient_window()
+        if episodes:
+            self._device_values.add("episodes/returns", torch.stack([r for r, _, _ in episodes]))
+            self._device_values.add("episodes/lengths", torch.stack([length for _, length, _ in episodes]))
+            self._device_values.add("episodes/ended", torch.stack([ended for _, _, ended in episodes]))
+        self._last_obs_tensor = obs.detach()
+        self._last_obs = HostArray(self._last_obs_tensor)  # type: ignore[assignment]
+        self._last_episode_starts = dones  # type: ignore[assignment]
+        # update_locals() only adds and replaces keys: every tensor a callback can still see is replaced by a detached
+        # one, so that no step's tape stays reachable from callback.locals after the rollout.
+        callback.update_locals(detached(rollout_locals))
+        self._read_device_values()
+
+    # The update's shared steps and the readout
+    def _count_unusable_window(self, skipped: dict[str, torch.Tensor | int], reason: str) -> None:
+        """Count the update as skipped under ``reason`` when no env's window is usable (a mask on the device: the steps
+        are then skipped by their gate), or under :data:`~sb3_rpo.common.guards.ALL_OUTLIERS` when the outlier guard
+        alone left every env out."""
+        skipped[reason] = ~self._window_usable & ~self._window_only_outliers
+        skipped[ALL_OUTLIERS] = ~self._window_usable & self._window_only_outliers
+
+    def _has_samples(self, n_valid: torch.Tensor) -> torch.Tensor:
+        """Whether a minibatch of ``n_valid`` valid samples may be stepped on (a bool tensor, not read on the host).
+
+        A minibatch made only of excluded envs' samples has a zero loss and gradient, on which Adam would still move the
+        weights by its momentum: its step is left out, on every rank alike (where some rank has a valid sample).
+        """
+        return self._data_parallel.any(n_valid > 0)
+
+    def _optimizer_step(
+        self,
+        optimizer: torch.optim.Optimizer,
+        loss: torch.Tensor,
+        params: list[torch.nn.Parameter],
+        name: str,
+        skipped: dict[str, torch.Tensor | int],
+        allowed: torch.Tensor | None = None,
+        *,
+        weight: torch.Tensor,
+    ) -> torch.Tensor:
+        """:func:`~sb3_rpo.common.guards.guarded_step`, gated by the window's usability and ``allowed`` (``target_kl``'s
+        stop, a minibatch without valid samples), counting under ``name`` the steps skipped for a non-finite loss or
+        gradient of a usable window.
+
+        :param weight: this rank's number of valid samples in ``loss``'s masked mean (data parallelism)
+        :return: whether the step was applied (a bool tensor)
+        """
+        usable = self._window_usable
+        gate = usable if allowed is None else usable & allowed
+        applied, loss_finite, gradient_finite = guarded_step(
+            optimizer, loss, params, self.max_grad_norm, gate, weight, self._data_parallel
+        )
+        skipped[f"{name} loss"] = skipped.get(f"{name} loss", 0) + (~loss_finite & usable)
+        skipped[f"{name} gradient"] = skipped.get(f"{name} gradient", 0) + (loss_finite & ~gradient_finite & usable)
+        return applied
+
+    def _read_device_values(self) -> None:
+        """The iteration's one read from the device: episodes, the window's checks and statistics, the last update's.
+
+        Logs what was read, warns about excluded envs and skipped updates, and raises on non-finite actions or on too
+        many skipped updates in a row (:class:`~sb3_rpo.common.guards.NonFiniteTrainingError`).
+        """
+        values = self._device_values.read()
+        readouts = self._data_parallel.gather(values)
+        if len(readouts) > 1:
+            values = merge_readouts(readouts)
+        for readout in readouts:  # every rank's episodes, in rank order
+            if "episodes/ended" in readout:
+                assert self.ep_info_buffer is not None
+                returns, lengths = readout["episodes/returns"], readout["episodes/lengths"]
+                for step, env_index in zip(*np.nonzero(readout["episodes/ended"]), strict=True):
+                    self.ep_info_buffer.append({"r": float(returns[step, env_index]), "l": int(lengths[step, env_index])})
+                    self._episode_num += 1
+        self._ranks_go_on = bool(values.get("check/callbacks_go_on", True))
+        self._read_state(values)
+        if "state/policy_epochs" in values:
+            self._n_updates += int(values["state/policy_epochs"])
+            self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        if "check/actions_finite" in values and not values["check/actions_finite"]:
+            if not values["check/observations_finite"]:
+                raise NonFiniteTrainingError(
+                    "the env returned non-finite observations in this window, so the policy's actions were non-finite "
+                    "too: the simulation diverged"
+                )
+            raise NonFiniteTrainingError(NON_FINITE_ACTIONS)
+        for key, value in values.items():
+            if key.startswith("train/"):
+                self.logger.record(key, float(value))
+                self._rollout_stats[key.removeprefix("train/")] = float(value)
+        if "train/excluded_envs" in values:
+            self._guard.excluded_envs(values)
+        skipped = Counter(
+            {key.removeprefix("skipped/"): int(value) for key, value in values.items() if key.startswith("skipped/")}
+        )
+        if "check/updated" in values:
+            all_outliers = skipped.pop(ALL_OUTLIERS, 0) > 0
+            self.logger.record("train/skipped_nonfinite", sum(skipped.values()))
+            self._guard.skipped_update(+skipped, all_outliers, self._rollout_stats.get("grad_norm_dR_du"))
+
+    def _read_state(self, values: dict[str, Any]) -> None:
+        """Take the state a subclass keeps on the device (``state/...`` values of the readout) into its attributes."""
