@@ -4,6 +4,7 @@ Runs rl-zoo3 in this process (``sb3_rpo.zoo.main``) with short budgets and one t
 tests of distributed optimisation are in test_zoo_storage.py.
 """
 
+import importlib
 import inspect
 import os
 import re
@@ -260,6 +261,29 @@ def test_enjoy_evaluates_the_trained_model(trained, capsys, monkeypatch):
     np.testing.assert_allclose(rewards, returns, atol=0.02)
 
 
+def test_each_command_puts_back_what_it_swapped_in_rl_zoo3(trained, tmp_path, capsys):
+    """What the bridge swaps in rl-zoo3 and SB3 for a command (docs of sb3_rpo.zoo.cli) is theirs again after it, an
+    error included."""
+    import rl_zoo3.enjoy
+    import rl_zoo3.train
+    import rl_zoo3.utils
+    import stable_baselines3.common.vec_env as sb3_vec_env
+
+    def names():
+        return (rl_zoo3.train.ExperimentManager, rl_zoo3.enjoy.create_test_env, rl_zoo3.utils.create_test_env,
+                sb3_vec_env.VecVideoRecorder)  # fmt: skip
+
+    before = names()
+    assert before[0] is ExperimentManager and before[1] is before[2]
+    folder = trained["rpo"][0]
+    assert _zoo("enjoy", "--algo", "rpo", "--env", "WarpPendulum-v0", "-f", folder, "-n", 10, "--no-render") == 0
+    assert names() == before
+    # stops inside rl-zoo3's train, with ZooExperimentManager in place
+    assert _zoo("train", "--algo", "rpo", "--env", "WarpPendulum-v0", "-f", tmp_path, "--trial-id", 0) == 2
+    assert "pass --storage and --study-name" in capsys.readouterr().err
+    assert names() == before
+
+
 def test_trained_agent_continues_a_run_from_its_checkpoint(trained, tmp_path):
     """rl-zoo3's --trained-agent: the saved RPO model goes on learning, its step count and schedule continuing."""
     saved = _run_folder(trained["rpo"][0], "rpo") / "WarpPendulum-v0.zip"
@@ -285,6 +309,39 @@ def test_rl_zoo3_plot_scripts_read_the_logs(trained, tmp_path):
     for name in ("t.png", "e.png"):
         assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
     assert (tmp_path / "all.pkl").is_file()
+
+
+def test_plot_save_writes_every_figure_a_script_shows(tmp_path, monkeypatch):
+    """--save: what a plot script shows goes to files (numbered when there are several), and only during that script."""
+    import matplotlib
+    from matplotlib import pyplot as plt
+
+    shown = []
+
+    def script():  # a plot script of rl-zoo3's kind: its arguments from sys.argv, its figures shown at the end
+        for _ in range(int(sys.argv[1])):
+            plt.figure()
+            plt.plot([0, 1], [1, 0])
+        shown.append(sys.argv[1:])
+        plt.show()
+
+    monkeypatch.setattr(importlib.import_module("rl_zoo3.plots.plot_train"), "plot_train", script)
+    assert zoo.plot("plot_train", ["2", "--save", str(tmp_path / "figures" / "curve.png")]) == [
+        str(tmp_path / "figures" / "curve-1.png"),
+        str(tmp_path / "figures" / "curve-2.png"),
+    ]
+    assert zoo.plot("plot_train", ["1", "--save", str(tmp_path / "one.png")]) == [str(tmp_path / "one.png")]
+    assert shown == [["2"], ["1"]] and plt.get_fignums() == []
+    for name in ("figures/curve-1.png", "figures/curve-2.png", "one.png"):
+        assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
+    # afterwards the figures are drawn off screen, and neither a later script nor plt.show() saves anything
+    assert matplotlib.get_backend().lower() == "agg"
+    written = sorted(tmp_path.rglob("*"))
+    assert zoo.plot("plot_train", ["1"]) == []
+    plt.figure()
+    plt.show()
+    plt.close("all")
+    assert sorted(tmp_path.rglob("*")) == written
 
 
 def test_an_explicit_conf_file_wins(tmp_path, monkeypatch):
@@ -346,6 +403,22 @@ def test_trial_id_retrains_a_trial(study, monkeypatch):
     assert config["policy_kwargs"] == {"net_arch": NET_ARCHS[trial.params["net_arch"]]}
     assert spy.batched[-1]["n_envs"] == trial.params["n_envs"]
     assert _zoo(*args, "--storage", storage, "--study-name", "s", "--trial-id", 7) == 2
+
+
+def test_load_trial_reads_a_trial_or_the_best_one(study):
+    """rl-zoo3's load_trial, on any storage of --storage, with errors that name the study or the trial numbers."""
+    storage, _ = study
+    loaded = optuna.load_study(storage=zoo.open_storage(str(storage)), study_name="s")
+    manager = zoo.ZooExperimentManager.__new__(zoo.ZooExperimentManager)
+    manager.algo = "rpo"
+    best = {**loaded.best_trial.params, "policy_kwargs": {"net_arch": NET_ARCHS[loaded.best_trial.params["net_arch"]]}}
+    del best["net_arch"]
+    assert manager.load_trial(str(storage), "s") == best
+    assert manager.load_trial(str(storage), "s", 1, convert=False) == loaded.trials[1].params
+    with pytest.raises(zoo.ZooConfigError, match=r"\(numbers 0 to 1\), no trial 2"):
+        manager.load_trial(str(storage), "s", 2)
+    with pytest.raises(zoo.ZooConfigError, match="no study 'missing'"):
+        manager.load_trial(str(storage), "missing")
 
 
 def test_pruning_stops_a_trial_worse_than_the_median(tmp_path):
