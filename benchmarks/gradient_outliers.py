@@ -27,7 +27,7 @@ import numpy as np
 import torch
 
 from benchmarks.common import machine, print_table, write_json
-from sb3_rpo.rpo import window_returns
+from sb3_rpo.common.utils import window_returns
 
 
 def window_gradients(

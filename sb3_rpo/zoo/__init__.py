@@ -6,7 +6,7 @@ The same as rl-zoo3's ``train``, ``enjoy`` and ``record_video`` (every argument 
   (:mod:`sb3_rpo.zoo.samplers`);
 - the YAML files default to this package's ``hyperparams/`` (an explicit ``--conf-file`` wins);
 - a differentiable Warp env id is built as ONE natively batched simulation of ``n_envs`` envs
-  (:func:`~sb3_rpo.vec_env.make_differentiable_vec_env`), for any algorithm, ppo included, for training,
+  (:func:`~sb3_rpo.common.vec_env.make_differentiable_vec_env`), for any algorithm, ppo included, for training,
   evaluation, optimisation and enjoy. It is handed to rl-zoo3 through its vec-env hook (``vec_env_class``, the
   class rl-zoo3's ``make_vec_env`` builds the env with), so rl-zoo3's own wrappers still apply to it. Finished
   episodes go to ``monitor.csv`` in the run's folder, SB3's ``Monitor`` format, for rl-zoo3's plot scripts;

@@ -11,7 +11,7 @@ import torch
 from stable_baselines3.common.monitor import ResultsWriter
 from stable_baselines3.common.vec_env import VecEnv
 
-from sb3_rpo.vec_env import SB3VecEnvAdapter, make_differentiable_vec_env
+from sb3_rpo.common.vec_env import SB3VecEnvAdapter, make_differentiable_vec_env
 
 
 class EpisodeLog:
