@@ -13,6 +13,7 @@ from stable_baselines3.common.logger import configure
 from toy_env import PointMassEnv
 
 from sb3_rpo import RPO, SHAC, NonFiniteTrainingError, OutlierTrainingError
+from sb3_rpo.common.guards import clip_dR_du_outliers
 from sb3_rpo.common.policies import RPOPolicy
 
 SMALL = {"net_arch": [16, 16]}
@@ -233,3 +234,46 @@ def test_outlier_exclusions_are_summed_up_once_per_learn_and_non_finite_ones_war
     warned = [str(warning.message) for warning in caught if issubclass(warning.category, RuntimeWarning)]
     assert len(warned) == 3 and all("1 of 4 envs had non-finite values" in text for text in warned), warned
     assert all("outlying" not in text for text in warned), warned
+
+
+def test_clipping_scales_each_outlying_step_to_the_limit_and_leaves_the_rest_as_it_was():
+    dR_du = torch.ones(4, 3, 2)  # every step's norm sqrt(2): the median
+    dR_du[2, 1] = torch.tensor([300.0, -400.0])  # norm 500
+    dR_du[0, 2] = torch.tensor([float("nan"), 1e9])  # a non-finite env: it sets no median and is not scaled
+    before = dR_du.clone()
+    finite_envs = torch.tensor([True, True, False])
+    clipped = clip_dR_du_outliers(dR_du, finite_envs, ratio=10.0)
+    assert int(clipped) == 1
+    limit = 10.0 * np.sqrt(2.0)
+    torch.testing.assert_close(dR_du[2, 1], torch.tensor([300.0, -400.0]) * (limit / 500.0))  # same direction, at the limit
+    others = torch.ones_like(finite_envs.expand(4, 3), dtype=torch.bool)
+    others[2, 1] = False
+    assert torch.equal(dR_du[others][~torch.isnan(dR_du[others])], before[others][~torch.isnan(before[others])])
+
+
+def test_clip_mode_keeps_an_outlying_env_in_every_update():
+    """An outlier of dR_du_outlier_ratio stays in the window (policy, critic and observation statistics) with its
+    outlying steps scaled down to the limit; nothing is excluded and nothing is warned about."""
+    models = {}
+    for mode in ("exclude", "clip"):
+        model = RPO("MlpPolicy", HugeGradientEnv(huge_envs=[2], num_envs=4), n_steps=8, policy_kwargs=SMALL,
+                    critic_iterations=1, seed=0, dR_du_outlier_mode=mode)  # fmt: skip
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            model.learn(8 * 4 * 3)
+        models[mode] = model
+        warned = [str(warning.message) for warning in caught if issubclass(warning.category, RuntimeWarning)]
+        assert bool(warned) is (mode == "exclude"), warned
+    clip, exclude = models["clip"], models["exclude"]
+    assert clip._rollout_stats["excluded_envs"] == 0 and clip._rollout_stats["dR_du_clipped_steps"] >= 1
+    assert exclude._rollout_stats["excluded_envs"] == 1
+    assert bool((clip.rollout_buffer.valid == 1).all())
+    norms = clip.rollout_buffer.dR_du.double().norm(dim=-1)
+    assert float(norms.max()) <= 1e4 * float(norms.median()) * (1 + 1e-5)
+    # the observation statistics took every env's observations in, the excluding run's all but the outlier's
+    assert float(clip.policy.obs_normalizer.count) > float(exclude.policy.obs_normalizer.count)
+
+
+def test_an_unknown_outlier_mode_is_refused():
+    with pytest.raises(ValueError, match="dR_du_outlier_mode"):
+        RPO("MlpPolicy", PointMassEnv(num_envs=2), dR_du_outlier_mode="drop")

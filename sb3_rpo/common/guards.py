@@ -151,6 +151,24 @@ def dR_du_outliers(dR_du: torch.Tensor, finite_envs: torch.Tensor, ratio: float 
     return finite_envs & defined & (largest > ratio * median), max_over_median
 
 
+def clip_dR_du_outliers(dR_du: torch.Tensor, finite_envs: torch.Tensor, ratio: float) -> torch.Tensor:
+    """Scale, in place, every step's ``dR/du`` of a finite env whose norm exceeds ``ratio`` times the window's median
+    down to that norm (the direction is kept); the alternative to leaving the env out (``dR_du_outlier_mode="clip"``).
+
+    :param dR_du: ``(H, N, act_dim)`` the window's dR/du, scaled in place
+    :param finite_envs: ``(N,)`` the envs whose values are all finite (only they set the median and are scaled)
+    :param ratio: ``dR_du_outlier_ratio``
+    :return: how many steps were scaled (a 0-d tensor)
+    """
+    norms = dR_du.double().norm(dim=-1)
+    finite_norms = torch.where(finite_envs, norms, torch.full_like(norms, float("nan")))
+    limit = ratio * finite_norms.nanmedian()
+    over = finite_envs & (limit > 0) & (norms > limit)
+    scale = torch.where(over, limit / norms.clamp(min=torch.finfo(torch.float64).tiny), torch.ones_like(norms))
+    dR_du.mul_(scale.to(dR_du.dtype)[..., None])
+    return over.sum()
+
+
 class TrainingGuard:
     """Warns about excluded envs and skipped updates from what each readout brought, and stops training after too
     many skipped iterations in a row.

@@ -28,6 +28,7 @@ from sb3_rpo.common.guards import (
     NON_FINITE_ACTIONS,
     NonFiniteTrainingError,
     TrainingGuard,
+    clip_dR_du_outliers,
     dR_du_outliers,
     finite_windows,
     guarded_step,
@@ -61,6 +62,7 @@ class DifferentiableOnPolicyAlgorithm(OnPolicyAlgorithm):
     :param bootstrap_value_limit: larger or non-finite bootstrap values are zeroed and counted
     :param dR_du_outlier_ratio: envs whose per-step ``|dR/du|`` exceeds this multiple of the window's median are left
         out of the window's updates; ``None`` keeps every finite window
+    :param dR_du_outlier_mode: ``"exclude"`` an outlier's env, or ``"clip"`` its outlying steps' ``dR/du``
     :param max_consecutive_nonfinite: skipped iterations in a row before raising
     :param sync_free: read the iteration's decisions once per window instead of where they are made
     :param process_group: ``"auto"``, ``None`` or a ``torch.distributed`` process group, joined in :meth:`_setup_model`
@@ -97,6 +99,7 @@ class DifferentiableOnPolicyAlgorithm(OnPolicyAlgorithm):
         normalize_observations: bool,
         bootstrap_value_limit: float,
         dR_du_outlier_ratio: float | None,
+        dR_du_outlier_mode: str,
         max_consecutive_nonfinite: int,
         sync_free: bool,
         process_group: Any,
@@ -110,6 +113,8 @@ class DifferentiableOnPolicyAlgorithm(OnPolicyAlgorithm):
     ) -> None:
         if dR_du_outlier_ratio is not None and not dR_du_outlier_ratio > 1.0:
             raise ValueError(f"dR_du_outlier_ratio must be above 1 or None, got {dR_du_outlier_ratio}")
+        if dR_du_outlier_mode not in ("exclude", "clip"):
+            raise ValueError(f"dR_du_outlier_mode must be 'exclude' or 'clip', got {dR_du_outlier_mode!r}")
         self.env_kwargs = env_kwargs or {}
         self.process_group = process_group
         device = rank_device(process_group, resolve_device(env, device))
@@ -140,6 +145,7 @@ class DifferentiableOnPolicyAlgorithm(OnPolicyAlgorithm):
         self.normalize_observations = normalize_observations
         self.bootstrap_value_limit = bootstrap_value_limit
         self.dR_du_outlier_ratio = dR_du_outlier_ratio
+        self.dR_du_outlier_mode = dR_du_outlier_mode
         self.max_consecutive_nonfinite = max_consecutive_nonfinite
         self.sync_free = sync_free
         # SB3's count of updates (train/n_updates), in PPO's unit: the policy epochs in which at least one gradient step
@@ -315,20 +321,10 @@ class DifferentiableOnPolicyAlgorithm(OnPolicyAlgorithm):
         return ["policy", "policy.actor_optimizer", "policy.critic_optimizer"], []
 
     def _excluded_save_params(self) -> list[str]:
-        return [
-            *super()._excluded_save_params(),
-            "process_group",
-            "_last_obs_tensor",
-            "_last_obs",
-            "_last_episode_starts",
-            "_rollout_stats",
-            "_window_usable",
-            "_window_only_outliers",
-            "_guard",
-            "_device_values",
-            "_data_parallel",
-            "_ranks_go_on",
-        ]
+        # the live state of a run: the window in flight, the readout, the guard's counts, the process group
+        live = ["process_group", "_last_obs_tensor", "_last_obs", "_last_episode_starts", "_rollout_stats", "_window_usable"]
+        live += ["_window_only_outliers", "_guard", "_device_values", "_data_parallel", "_ranks_go_on"]
+        return [*super()._excluded_save_params(), *live]
 
     def _setup_learn(
         self,
@@ -542,6 +538,11 @@ class DifferentiableOnPolicyAlgorithm(OnPolicyAlgorithm):
         self._add_window_checks(rollout_buffer.actions, raw)  # before the exclusion overwrites the excluded actions
         finite_envs = finite_windows(rollout_buffer, returns, raw)
         outlier_envs, max_over_median = dR_du_outliers(rollout_buffer.dR_du, finite_envs, self.dR_du_outlier_ratio)
+        if self.dR_du_outlier_mode == "clip":
+            assert self.dR_du_outlier_ratio is not None
+            clipped = clip_dR_du_outliers(rollout_buffer.dR_du, finite_envs, self.dR_du_outlier_ratio)
+            self._device_values.add("train/dR_du_clipped_steps", clipped)
+            outlier_envs = torch.zeros_like(outlier_envs)  # kept, clipped
         usable = finite_envs & ~outlier_envs
         rollout_buffer.exclude_envs(~usable)
         data_parallel = self._data_parallel

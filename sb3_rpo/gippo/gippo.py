@@ -97,6 +97,8 @@ class GIPPO(RPO):
     :param bootstrap_value_limit: larger or non-finite bootstrap values are zeroed and counted
     :param dR_du_outlier_ratio: envs whose per-step derivative exceeds this multiple of the window's median are left out
         of the window's updates (see :class:`~sb3_rpo.rpo.RPO`); ``None`` keeps every finite window
+    :param dR_du_outlier_mode: ``"exclude"`` leaves an outlier's env out of the window's updates, ``"clip"`` scales its
+        outlying steps' ``dR/du`` down to the limit (see :class:`~sb3_rpo.rpo.RPO`)
     :param max_consecutive_nonfinite: iterations in a row with non-finite values before raising
     :param sync_free: as :class:`~sb3_rpo.rpo.RPO`'s; GI-PPO's decisions (the fit's retries, alpha's rule) read a few
         numbers on the host per iteration whatever it is
@@ -139,6 +141,7 @@ class GIPPO(RPO):
         normalize_observations: bool = True,
         bootstrap_value_limit: float = 1e6,
         dR_du_outlier_ratio: float | None = 1e4,
+        dR_du_outlier_mode: str = "exclude",
         max_consecutive_nonfinite: int = 5,
         sync_free: bool = True,
         env_kwargs: dict[str, Any] | None = None,
@@ -196,6 +199,7 @@ class GIPPO(RPO):
             normalize_observations=normalize_observations,
             bootstrap_value_limit=bootstrap_value_limit,
             dR_du_outlier_ratio=dR_du_outlier_ratio,
+            dR_du_outlier_mode=dR_du_outlier_mode,
             max_consecutive_nonfinite=max_consecutive_nonfinite,
             sync_free=sync_free,
             capture_critic_update=False,

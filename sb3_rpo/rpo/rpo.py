@@ -104,6 +104,10 @@ class RPO(DifferentiableOnPolicyAlgorithm):
         median is left out of the window's updates and of the observation statistics, as an env with non-finite values
         is (``train/excluded_envs_dR_du_outlier``); ``None`` keeps every finite window. ``train/dR_du_max_over_median``
         logs the ratio each window reached
+    :param dR_du_outlier_mode: what becomes of an outlier of ``dR_du_outlier_ratio``: ``"exclude"`` leaves its env out
+        as described; ``"clip"`` keeps the env in every update, the critic's and the observation statistics included,
+        and scales each of its outlying steps' ``dR/du`` down to the norm ``dR_du_outlier_ratio`` times the window's
+        median (``train/dR_du_clipped_steps``)
     :param max_consecutive_nonfinite: raise :class:`NonFiniteTrainingError` after this many iterations in a row
         that had to skip an update for non-finite values, or for having left every env out as an outlier of
         ``dR_du_outlier_ratio`` (:class:`OutlierTrainingError`, which says so)
@@ -172,6 +176,7 @@ class RPO(DifferentiableOnPolicyAlgorithm):
         normalize_observations: bool = True,
         bootstrap_value_limit: float = 1e6,
         dR_du_outlier_ratio: float | None = 1e4,
+        dR_du_outlier_mode: str = "exclude",
         max_consecutive_nonfinite: int = 5,
         sync_free: bool = True,
         capture_critic_update: bool | None = None,
@@ -218,6 +223,7 @@ class RPO(DifferentiableOnPolicyAlgorithm):
             normalize_observations=normalize_observations,
             bootstrap_value_limit=bootstrap_value_limit,
             dR_du_outlier_ratio=dR_du_outlier_ratio,
+            dR_du_outlier_mode=dR_du_outlier_mode,
             max_consecutive_nonfinite=max_consecutive_nonfinite,
             sync_free=sync_free,
             process_group=process_group,

@@ -62,6 +62,8 @@ class SAPO(RPO):
     :param bootstrap_value_limit: larger or non-finite bootstrap values are zeroed and counted
     :param dR_du_outlier_ratio: envs whose per-step ``|dR/du|`` exceeds this multiple of the window's median are left
         out of the window's updates (see :class:`~sb3_rpo.rpo.RPO`); ``None`` keeps every finite window
+    :param dR_du_outlier_mode: ``"exclude"`` leaves an outlier's env out of the window's updates, ``"clip"`` scales its
+        outlying steps' ``dR/du`` down to the limit (see :class:`~sb3_rpo.rpo.RPO`)
     :param max_consecutive_nonfinite: iterations in a row with non-finite values before raising
     :param sync_free: keep the rollout and the update free of host synchronisation (see :class:`~sb3_rpo.rpo.RPO`)
     :param capture_critic_update: replay the critic phase as one CUDA graph (see :class:`~sb3_rpo.rpo.RPO`)
@@ -97,6 +99,7 @@ class SAPO(RPO):
         normalize_observations: bool = True,
         bootstrap_value_limit: float = 1e6,
         dR_du_outlier_ratio: float | None = 1e4,
+        dR_du_outlier_mode: str = "exclude",
         max_consecutive_nonfinite: int = 5,
         sync_free: bool = True,
         capture_critic_update: bool | None = None,
@@ -135,6 +138,7 @@ class SAPO(RPO):
             normalize_observations=normalize_observations,
             bootstrap_value_limit=bootstrap_value_limit,
             dR_du_outlier_ratio=dR_du_outlier_ratio,
+            dR_du_outlier_mode=dR_du_outlier_mode,
             max_consecutive_nonfinite=max_consecutive_nonfinite,
             sync_free=sync_free,
             capture_critic_update=capture_critic_update,
