@@ -15,9 +15,10 @@ import torch
 from stable_baselines3.common.running_mean_std import RunningMeanStd
 from stable_baselines3.common.type_aliases import GymEnv, Schedule
 
-from sb3_rpo.buffers import DifferentiableRolloutBuffer
-from sb3_rpo.policies import diagonal_gaussian_log_prob
-from sb3_rpo.rpo import RPO, masked_mean, window_discounts
+from sb3_rpo.common.buffers import DifferentiableRolloutBuffer
+from sb3_rpo.common.policies import diagonal_gaussian_log_prob
+from sb3_rpo.common.utils import masked_mean, window_discounts
+from sb3_rpo.rpo import RPO
 from warp_envs.protocol import DifferentiableVectorEnv
 
 #: a sample's log-ratio between the alpha-policy and the rollout policy above which a minibatch's importance weights are
@@ -65,7 +66,7 @@ class GIPPO(RPO):
 
     With ``alpha = 0`` step 1 leaves the policy as it is, alpha stays 0, and the update is PPO's on the same samples.
 
-    :param policy: the policy model (``"MlpPolicy"`` or :class:`~sb3_rpo.policies.RPOPolicy`)
+    :param policy: the policy model (``"MlpPolicy"`` or :class:`~sb3_rpo.common.policies.RPOPolicy`)
     :param env: a registered differentiable env id, a differentiable vector env or its SB3 adapter
     :param learning_rate: learning rate of the PPO step (the actor's optimizer), a float or a schedule
     :param critic_learning_rate: critic learning rate or schedule
@@ -96,6 +97,8 @@ class GIPPO(RPO):
     :param bootstrap_value_limit: larger or non-finite bootstrap values are zeroed and counted
     :param dR_du_outlier_ratio: envs whose per-step derivative exceeds this multiple of the window's median are left out
         of the window's updates (see :class:`~sb3_rpo.rpo.RPO`); ``None`` keeps every finite window
+    :param dR_du_outlier_mode: ``"exclude"`` leaves an outlier's env out of the window's updates, ``"clip"`` scales its
+        outlying steps' ``dR/du`` down to the limit (see :class:`~sb3_rpo.rpo.RPO`)
     :param max_consecutive_nonfinite: iterations in a row with non-finite values before raising
     :param sync_free: as :class:`~sb3_rpo.rpo.RPO`'s; GI-PPO's decisions (the fit's retries, alpha's rule) read a few
         numbers on the host per iteration whatever it is
@@ -138,6 +141,7 @@ class GIPPO(RPO):
         normalize_observations: bool = True,
         bootstrap_value_limit: float = 1e6,
         dR_du_outlier_ratio: float | None = 1e4,
+        dR_du_outlier_mode: str = "exclude",
         max_consecutive_nonfinite: int = 5,
         sync_free: bool = True,
         env_kwargs: dict[str, Any] | None = None,
@@ -195,6 +199,7 @@ class GIPPO(RPO):
             normalize_observations=normalize_observations,
             bootstrap_value_limit=bootstrap_value_limit,
             dR_du_outlier_ratio=dR_du_outlier_ratio,
+            dR_du_outlier_mode=dR_du_outlier_mode,
             max_consecutive_nonfinite=max_consecutive_nonfinite,
             sync_free=sync_free,
             capture_critic_update=False,
@@ -287,10 +292,8 @@ class GIPPO(RPO):
 
     def _train_actor(self, skipped: dict[str, torch.Tensor | int]) -> dict[str, torch.Tensor]:
         policy = self.policy
-        nan = torch.full((), float("nan"), device=self.device)
-        if self._no_usable_window(policy.actor_optimizer, skipped, "every env's window (gradients, returns or observations)"):
-            self._device_values.add("state/policy_epochs", torch.zeros((), device=self.device))
-            return {"actor_loss": nan, "alpha": torch.as_tensor(self.alpha, device=self.device)}
+        # with no usable env every step below is gated off (the samples all weigh 0)
+        self._count_unusable_window(skipped, "every env's window (gradients, returns or observations)")
         buffer = self.rollout_buffer
         assert self._advantages is not None
         flat = _flatten(buffer)

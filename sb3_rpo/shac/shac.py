@@ -1,7 +1,6 @@
-"""SAPO as an RPO configuration.
+"""SHAC as an RPO configuration.
 
-Xing, Luk, Oh, "Stabilizing Reinforcement Learning in Differentiable Multiphysics Simulation" (Soft Analytic Policy
-Optimization), ICLR 2025.
+Xu et al., "Accelerated Policy Learning with Parallel Differentiable Simulation", ICLR 2022.
 """
 
 from __future__ import annotations
@@ -15,53 +14,34 @@ from stable_baselines3.common.utils import LinearSchedule
 from sb3_rpo.rpo import RPO
 from warp_envs.protocol import DifferentiableVectorEnv
 
-#: SAPO's actor learning rate (docs/algorithm.md, the baselines' settings), decaying linearly as SHAC's
-SAPO_LEARNING_RATE = LinearSchedule(2e-3, 1e-5, 1.0)
-#: SAPO's critic learning rate
-SAPO_CRITIC_LEARNING_RATE = LinearSchedule(5e-4, 1e-5, 1.0)
-#: the networks and optimizer of SAPO's design choices; a user's policy_kwargs replace these entries one by one
-SAPO_POLICY_KWARGS: dict[str, Any] = {
-    "n_critics": 2,
-    "critic_reduction": "min",
-    "optimizer_class": torch.optim.AdamW,
-    "optimizer_kwargs": {"betas": (0.7, 0.95)},
-}
+#: SHAC's learning rate: linear from 2e-3 to 1e-5 over training
+SHAC_LEARNING_RATE = LinearSchedule(2e-3, 1e-5, 1.0)
 
 
-class SAPO(RPO):
-    """Soft Analytic Policy Optimization: SHAC's window objective with maximum-entropy terms, on RPO's machinery.
+class SHAC(RPO):
+    """Short-Horizon Actor-Critic: RPO's machinery with one full-batch policy step per window, no KL, no clip, no entropy.
 
-    Each iteration backpropagates the window's soft return ``sum_t gamma^(t - t0) (r_t + alpha H_t) + gamma^k V(s_end)``
-    (``H_t = -log pi(a_t|s_t)`` of the sampled squashed action, reparameterised) through the simulation and takes one
-    full-batch policy step with it (RPO's first epoch, with ``entropy_in_return``); the critics regress TD(lambda)
-    targets of the same soft rewards; the temperature ``alpha`` is tuned towards a target entropy of
-    ``-0.5 x action_dim``. Two critics, combined by their minimum, and no target network (``tau = 1``: the bootstrap is
-    the critics as they are after the last update), AdamW with betas (0.7, 0.95), LayerNorm + SiLU MLPs.
+    Each iteration backpropagates the window return through the simulation and takes one gradient step with
+    it, which is exactly RPO's first epoch. Defaults follow SHAC's Ant settings (docs/algorithm.md, the baselines' settings).
 
-    Where the paper's text was out of reach, the choices follow our reading of it and of its baselines
-    (docs/algorithm.md): the temperature's initial value (0.2), its learning rate (5e-3, constant) and the minimum over
-    the critics are ours to measure, not the paper's verified settings. With ``ent_coef=0.0`` SAPO's update is SHAC's
-    (a test checks it, for the same critics and optimizer).
-
-    :param policy: the policy model (``"MlpPolicy"`` or :class:`~sb3_rpo.policies.RPOPolicy`)
+    :param policy: the policy model (``"MlpPolicy"`` or :class:`~sb3_rpo.common.policies.RPOPolicy`)
     :param env: a registered differentiable env id, a differentiable vector env or its SB3 adapter
-    :param learning_rate: actor learning rate or schedule (default linear 2e-3 -> 1e-5)
-    :param critic_learning_rate: critic learning rate or schedule (default linear 5e-4 -> 1e-5)
+    :param learning_rate: actor learning rate or schedule (default linear 2e-3 -> 1e-5, as SHAC)
+    :param critic_learning_rate: critic learning rate or schedule (the actor's when None)
     :param n_steps: window length H
     :param n_envs: number of envs when ``env`` is an id
     :param gamma: discount factor
     :param gae_lambda: lambda of the TD(lambda) critic targets
-    :param ent_coef: the temperature: ``"auto_<initial>"`` tunes it (see :class:`~sb3_rpo.rpo.RPO`), a float fixes it
-    :param target_entropy: the entropy the tuning aims at; ``"auto"`` is ``-0.5 * action_dim``
-    :param ent_coef_learning_rate: learning rate of the Adam steps on ``log(alpha)``
     :param max_grad_norm: gradient-norm clip of the actor and of the critics
     :param critic_iterations: passes of critic regression per iteration
     :param n_critic_minibatches: minibatches per critic pass
-    :param tau: Polyak coefficient of the target critics; 1.0 (the default) means no target network
+    :param tau: Polyak coefficient of the target critics (SHAC's alpha = 0.2 is tau = 0.8)
     :param normalize_observations: normalise observations by running statistics
     :param bootstrap_value_limit: larger or non-finite bootstrap values are zeroed and counted
     :param dR_du_outlier_ratio: envs whose per-step ``|dR/du|`` exceeds this multiple of the window's median are left
         out of the window's updates (see :class:`~sb3_rpo.rpo.RPO`); ``None`` keeps every finite window
+    :param dR_du_outlier_mode: ``"exclude"`` leaves an outlier's env out of the window's updates, ``"clip"`` scales its
+        outlying steps' ``dR/du`` down to the limit (see :class:`~sb3_rpo.rpo.RPO`)
     :param max_consecutive_nonfinite: iterations in a row with non-finite values before raising
     :param sync_free: keep the rollout and the update free of host synchronisation (see :class:`~sb3_rpo.rpo.RPO`)
     :param capture_critic_update: replay the critic phase as one CUDA graph (see :class:`~sb3_rpo.rpo.RPO`)
@@ -70,7 +50,7 @@ class SAPO(RPO):
     :param env_kwargs: keyword arguments of the env's constructor when ``env`` is an id
     :param stats_window_size: window size of the rollout logging (episodes)
     :param tensorboard_log: the log location for tensorboard
-    :param policy_kwargs: additional arguments of the policy, on top of :data:`SAPO_POLICY_KWARGS`
+    :param policy_kwargs: additional arguments of the policy
     :param verbose: verbosity level
     :param seed: seed of the random generators
     :param device: device of the policy (``"auto"``: the env's)
@@ -81,22 +61,20 @@ class SAPO(RPO):
         self,
         policy: str | type,
         env: GymEnv | str | DifferentiableVectorEnv | None,
-        learning_rate: float | Schedule = SAPO_LEARNING_RATE,
-        critic_learning_rate: float | Schedule | None = SAPO_CRITIC_LEARNING_RATE,
+        learning_rate: float | Schedule = SHAC_LEARNING_RATE,
+        critic_learning_rate: float | Schedule | None = None,
         n_steps: int = 32,
         n_envs: int = 64,
         gamma: float = 0.99,
         gae_lambda: float = 0.95,
-        ent_coef: float | str = "auto_0.2",
-        target_entropy: float | str = "auto",
-        ent_coef_learning_rate: float = 5e-3,
         max_grad_norm: float = 1.0,
         critic_iterations: int = 16,
         n_critic_minibatches: int = 4,
-        tau: float = 1.0,
+        tau: float = 0.8,
         normalize_observations: bool = True,
         bootstrap_value_limit: float = 1e6,
         dR_du_outlier_ratio: float | None = 1e4,
+        dR_du_outlier_mode: str = "exclude",
         max_consecutive_nonfinite: int = 5,
         sync_free: bool = True,
         capture_critic_update: bool | None = None,
@@ -124,10 +102,7 @@ class SAPO(RPO):
             clip_range_low=None,
             clip_range_high=None,
             kl_coef=0.0,
-            ent_coef=ent_coef,
-            target_entropy=target_entropy,
-            entropy_in_return=True,
-            ent_coef_learning_rate=ent_coef_learning_rate,
+            ent_coef=0.0,
             max_grad_norm=max_grad_norm,
             critic_iterations=critic_iterations,
             n_critic_minibatches=n_critic_minibatches,
@@ -135,6 +110,7 @@ class SAPO(RPO):
             normalize_observations=normalize_observations,
             bootstrap_value_limit=bootstrap_value_limit,
             dR_du_outlier_ratio=dR_du_outlier_ratio,
+            dR_du_outlier_mode=dR_du_outlier_mode,
             max_consecutive_nonfinite=max_consecutive_nonfinite,
             sync_free=sync_free,
             capture_critic_update=capture_critic_update,
@@ -142,7 +118,7 @@ class SAPO(RPO):
             env_kwargs=env_kwargs,
             stats_window_size=stats_window_size,
             tensorboard_log=tensorboard_log,
-            policy_kwargs={**SAPO_POLICY_KWARGS, **(policy_kwargs or {})},
+            policy_kwargs=policy_kwargs,
             verbose=verbose,
             seed=seed,
             device=device,
@@ -154,7 +130,7 @@ class SAPO(RPO):
         total_timesteps: int,
         callback=None,
         log_interval: int = 1,
-        tb_log_name: str = "SAPO",
+        tb_log_name: str = "SHAC",
         reset_num_timesteps: bool = True,
         progress_bar: bool = False,
     ):  # type: ignore[override]
