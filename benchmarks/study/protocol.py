@@ -208,6 +208,23 @@ FIGURES: dict[str, Figure] = {
         ),
         protocols=SUITE_GPU,
     ),
+    "outliers": Figure(
+        "Outliers of dR_du_outlier_ratio on WarpHopper-v0 at 400k env steps: the env left out (as shipped) against kept "
+        "with its outlying steps' dR/du clipped to the limit, for RPO and SHAC",
+        envs={"WarpHopper-v0": (0, 1, 2)},
+        variants=(
+            RPO_SHIPPED,
+            Variant("rpo_outlier_clip", "rpo", {"dR_du_outlier_mode": "clip"}, "outlying steps' dR/du clipped, env kept"),
+            SHAC_SHIPPED,
+            Variant("shac_outlier_clip", "shac", {"dR_du_outlier_mode": "clip"}, "outlying steps' dR/du clipped, env kept"),
+        ),
+        # the suite's evaluation (16 episodes every 65,536 steps) at the Hopper figure's budget and threshold
+        protocols={
+            "WarpHopper-v0": EnvProtocol(
+                400_000, 16, threshold=1000.0, random_return=-101.0, step_multiple=2048, eval_every=65_536
+            )
+        },  # fmt: skip
+    ),
     "stability": Figure(
         "Is RPO's reuse of dR/du stable? The shipped RPO, SHAC's gradient reused without proximal terms, RMS-normalised",
         envs={"WarpCartPoleSwingUp-v0": SEEDS_10, "WarpHopper-v0": tuple(range(5))},
