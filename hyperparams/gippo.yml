@@ -9,7 +9,7 @@
 # the whole window on the classic envs) are GIPPO's defaults. Not tuned here beyond that, as the study gives every
 # method its shipped entry.
 
-# WarpPendulum-v0: not measured yet (benchmarks/study.py measures the classic envs and Hopper); SHAC's entry with GI-PPO's settings.
+# WarpPendulum-v0: not measured yet (python -m benchmarks.study measures the classic envs and Hopper); SHAC's entry with GI-PPO's settings.
 WarpPendulum-v0:
   n_envs: 4
   n_timesteps: !!float 24576
@@ -24,7 +24,7 @@ WarpPendulum-v0:
   learning_rate: !!float 3e-4
   batch_size: null
 
-# WarpCartPoleSwingUp-v0: not measured yet (benchmarks/study.py measures the classic envs and Hopper); SHAC's entry with GI-PPO's settings.
+# WarpCartPoleSwingUp-v0: not measured yet (python -m benchmarks.study measures the classic envs and Hopper); SHAC's entry with GI-PPO's settings.
 WarpCartPoleSwingUp-v0:
   n_envs: 8
   n_timesteps: !!float 100000
@@ -39,7 +39,7 @@ WarpCartPoleSwingUp-v0:
   learning_rate: !!float 3e-4
   batch_size: null
 
-# WarpAcrobotSwingUp-v0: not measured yet (benchmarks/study.py measures the classic envs and Hopper); SHAC's entry with GI-PPO's settings.
+# WarpAcrobotSwingUp-v0: not measured yet (python -m benchmarks.study measures the classic envs and Hopper); SHAC's entry with GI-PPO's settings.
 WarpAcrobotSwingUp-v0:
   n_envs: 16
   n_timesteps: !!float 100000
@@ -54,7 +54,9 @@ WarpAcrobotSwingUp-v0:
   learning_rate: !!float 3e-4
   batch_size: null
 
-# WarpHopper-v0: not measured yet (benchmarks/study.py measures the classic envs and Hopper); SHAC's entry with GI-PPO's settings.
+# WarpHopper-v0: 1419 +- 836 after 401k steps: mean +- std over seeds 0-2 of the final return (mean of the last 3
+# evaluations of 8 deterministic 1000-step episodes), python -m benchmarks.study hopper on the 2-core CPU, 64 envs
+# (seeds 574 / 1125 / 2559; RPO's entry reached 2285, median of 4 seeds). SHAC's entry with GI-PPO's settings.
 WarpHopper-v0:
   n_envs: 64
   n_timesteps: !!float 2e+06
@@ -73,7 +75,7 @@ WarpHopper-v0:
   learning_rate: !!float 1e-4
   batch_size: null
 
-# WarpAnt-v0: not measured yet (benchmarks/study.py measures the classic envs and Hopper); SHAC's entry with GI-PPO's settings.
+# WarpAnt-v0: not measured yet (python -m benchmarks.study measures the classic envs and Hopper); SHAC's entry with GI-PPO's settings.
 WarpAnt-v0:
   n_envs: 64
   n_timesteps: !!float 4.096e+06
@@ -92,7 +94,7 @@ WarpAnt-v0:
   learning_rate: !!float 1e-4
   batch_size: null
 
-# WarpHalfCheetah-v0: not measured yet (benchmarks/study.py measures the classic envs and Hopper); SHAC's entry with GI-PPO's settings.
+# WarpHalfCheetah-v0: not measured yet (python -m benchmarks.study measures the classic envs and Hopper); SHAC's entry with GI-PPO's settings.
 WarpHalfCheetah-v0:
   n_envs: 64
   n_timesteps: !!float 4.096e+06
@@ -111,7 +113,7 @@ WarpHalfCheetah-v0:
   learning_rate: !!float 1e-4
   batch_size: null
 
-# WarpHumanoid-v0: not measured yet (benchmarks/study.py measures the classic envs and Hopper); SHAC's entry with GI-PPO's settings.
+# WarpHumanoid-v0: not measured yet (python -m benchmarks.study measures the classic envs and Hopper); SHAC's entry with GI-PPO's settings.
 WarpHumanoid-v0:
   n_envs: 64
   n_timesteps: !!float 4.096e+06
@@ -130,7 +132,7 @@ WarpHumanoid-v0:
   learning_rate: !!float 1e-4
   batch_size: null
 
-# WarpQuadruped-v0: not measured yet (benchmarks/study.py measures the classic envs and Hopper); SHAC's entry with GI-PPO's settings.
+# WarpQuadruped-v0: not measured yet (python -m benchmarks.study measures the classic envs and Hopper); SHAC's entry with GI-PPO's settings.
 WarpQuadruped-v0:
   n_envs: 128
   n_timesteps: !!float 8.192e+06
@@ -148,7 +150,7 @@ WarpQuadruped-v0:
   max_out_of_range_ratio: 0.5
   learning_rate: !!float 1e-4
 
-# WarpHandReorient-v0: not measured yet (benchmarks/study.py measures the classic envs and Hopper); SHAC's entry with GI-PPO's settings.
+# WarpHandReorient-v0: not measured yet (python -m benchmarks.study measures the classic envs and Hopper); SHAC's entry with GI-PPO's settings.
 WarpHandReorient-v0:
   n_envs: 64
   n_timesteps: !!float 4.096e+06

@@ -61,7 +61,7 @@ WarpAcrobotSwingUp-v0:
 # (docs/algorithm.md, the baselines' settings), and their returns are not measured yet (GPU time).
 
 # WarpHopper-v0: 1183 +- 49 after 2000k steps: mean +- std over seeds 0-2 of the final return (mean of the last 3
-# evaluations of 16 deterministic 1000-step episodes), benchmarks/locomotion_learning.py on the 2-core CPU, 64 envs.
+# evaluations of 16 deterministic 1000-step episodes), python -m benchmarks.locomotion_learning on the 2-core CPU, 64 envs.
 # rl-zoo3's tuned Hopper-v4 network, discount and clipping; its 1 env x 512 steps with minibatches of 32 become one
 # batched simulation of 64 envs x 64 steps, minibatches of 256 and 10 epochs, at SB3's default rate.
 WarpHopper-v0:

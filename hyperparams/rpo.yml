@@ -52,7 +52,7 @@ WarpAcrobotSwingUp-v0:
 # measured yet.
 
 # WarpHopper-v0: 7229 +- 40 after 2001k steps: mean +- std over seeds 0-2 of the final return (mean of the last 3
-# evaluations of 16 deterministic 1000-step episodes), benchmarks/study.py hopper_2m on the 2-core CPU, 64 envs
+# evaluations of 16 deterministic 1000-step episodes), python -m benchmarks.study hopper_2m on the 2-core CPU, 64 envs
 # (seeds 7233 / 7276 / 7179). The ratio clip is narrow, [0.8, 1.2] (clip_range_low = clip_range_high = 0.2): with the
 # paper's [0.2, 2.0] the same entry scored 5324 +- 1241 (5208 / 6898 / 3866), median KL(old || new) after the epochs
 # 0.06-0.09 against 0.03-0.05, 98% of the samples inside the clip against 77% (docs/results.md, "The robots' RPO

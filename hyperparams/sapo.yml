@@ -5,9 +5,9 @@
 # temperature (initial 0.2) towards -0.5 x action dim and keep no target network (tau 1.0).
 # For scale, random actions score about -1180 on WarpPendulum-v0, -4830 on WarpCartPoleSwingUp-v0 and -920 on
 # WarpAcrobotSwingUp-v0. The entries are SHAC's (hyperparams/shac.yml) with SAPO's terms on top: the comparison of
-# benchmarks/study.py gives every method its shipped entry, so SAPO is not tuned here beyond SHAC's choices.
+# python -m benchmarks.study gives every method its shipped entry, so SAPO is not tuned here beyond SHAC's choices.
 
-# WarpPendulum-v0: not measured yet (benchmarks/study.py classic measures it); SHAC's entry (rates, envs, window).
+# WarpPendulum-v0: not measured yet (python -m benchmarks.study classic measures it); SHAC's entry (rates, envs, window).
 WarpPendulum-v0:
   n_envs: 4
   n_timesteps: !!float 24576
@@ -18,7 +18,7 @@ WarpPendulum-v0:
   critic_learning_rate: !!float 5e-3
   policy_kwargs: "dict(net_arch=[64, 64])"
 
-# WarpCartPoleSwingUp-v0: not measured yet (benchmarks/study.py classic measures it); SHAC's entry (rates, envs, window).
+# WarpCartPoleSwingUp-v0: not measured yet (python -m benchmarks.study classic measures it); SHAC's entry (rates, envs, window).
 WarpCartPoleSwingUp-v0:
   n_envs: 8
   n_timesteps: !!float 1e5
@@ -29,7 +29,7 @@ WarpCartPoleSwingUp-v0:
   critic_learning_rate: lin_5e-3
   policy_kwargs: "dict(net_arch=[64, 64])"
 
-# WarpAcrobotSwingUp-v0: not measured yet (benchmarks/study.py classic measures it); SHAC's entry (rates, envs, window).
+# WarpAcrobotSwingUp-v0: not measured yet (python -m benchmarks.study classic measures it); SHAC's entry (rates, envs, window).
 WarpAcrobotSwingUp-v0:
   n_envs: 16
   n_timesteps: !!float 1e5
@@ -44,7 +44,7 @@ WarpAcrobotSwingUp-v0:
 # critic 5e-4, both decaying linearly here), SHAC's window, envs and critic passes, no target network.
 
 # WarpHopper-v0: 1057 +- 31 after 401k steps: mean +- std over seeds 0-1 of the final return (mean of the last 3
-# evaluations of 8 deterministic 1000-step episodes), benchmarks/study.py hopper on the 2-core CPU, 64 envs
+# evaluations of 8 deterministic 1000-step episodes), python -m benchmarks.study hopper on the 2-core CPU, 64 envs
 # (seeds 1027 / 1088: it stands, as PPO does at that budget; RPO's shipped entry reached 2285, median of 4 seeds).
 WarpHopper-v0:
   n_envs: 64

@@ -46,7 +46,7 @@ WarpAcrobotSwingUp-v0:
 # (docs/algorithm.md, the baselines' settings), and their returns are not measured yet (GPU time).
 
 # WarpHopper-v0: 1613 +- 158 after 2000k steps: mean +- std over seeds 0-2 of the final return (mean of the last 3
-# evaluations of 16 deterministic 1000-step episodes), benchmarks/locomotion_learning.py on the 2-core CPU, 64 envs.
+# evaluations of 16 deterministic 1000-step episodes), python -m benchmarks.locomotion_learning on the 2-core CPU, 64 envs.
 # The SHAC paper's settings with 64 envs instead of 256; actor and critic rates decay linearly, as in SHAC's code.
 WarpHopper-v0:
   n_envs: 64
