@@ -14,9 +14,8 @@ SIGTERM to this script stops the runs and packs their state the same way as the 
 files are left out of the archive unless ``--keep-finished-models`` (their curves are all a report reads); an archive
 over ``--max-mb`` is split into one per env (a lent machine returns files of at most 16 MiB), and ``--state-in``
 unpacks the split ones beside it too. ``--pack-only --models-only``
-packs the unfinished runs' checkpoints alone, for a checkout that tracks the rest: a CPU session's last commit carries
-its runs' checkpoints to the next session that way (``benchmarks/results/resume/``, unpacked into
-``benchmarks/results/study`` before the runs go on).
+packs the unfinished runs' checkpoints alone, for a checkout that tracks the rest: ``benchmarks.checkpoints`` carries a
+CPU session's unfinished runs to the next session that way.
 """
 
 from __future__ import annotations
