@@ -4,6 +4,10 @@ The finite differences are float32 central differences, all components in one ba
 2k+1 / 2k+2 with action component k of the window's first ``perturbed_steps`` steps moved by +eps / -eps). The
 differentiated scalar is the window's return plus a fixed random weighting of the final state, so that the hand's
 joints count in the air, where the reward sees only the cube.
+
+Through the grip a finite difference is a reference for one step only: over more steps the return has kinks
+(contacts opening and closing, stick-slip) that float32 differences cannot step over. Multi-step windows through the
+grip are checked instead by the chain rule: a window's gradient must be its steps' gradients composed.
 """
 
 from __future__ import annotations
@@ -14,6 +18,7 @@ import gymnasium
 import numpy as np
 import pytest
 import torch
+import warp as wp
 
 pytest.importorskip("newton")
 if importlib.util.find_spec("gymnasium_robotics") is None:  # located, not imported (its __init__ needs PettingZoo)
@@ -23,7 +28,7 @@ from gymnasium.utils.env_checker import check_env  # noqa: E402
 
 import warp_envs  # noqa: E402,F401  (registers the envs)
 from warp_envs import is_differentiable_env, make_vector_env  # noqa: E402
-from warp_envs.locomotion.base import FeatherstoneStepper  # noqa: E402
+from warp_envs.locomotion.base import FeatherstoneStepper, LocomotionVectorEnv  # noqa: E402
 from warp_envs.manipulation.hand_reorient import ACTUATORS, COUPLED, HAND_JOINTS, HandReorientVectorEnv  # noqa: E402
 
 DOFS = len(HAND_JOINTS)
@@ -48,9 +53,27 @@ def hand_state(env: HandReorientVectorEnv, cube_height: float | None = None, set
     return single.get_state()[0].clone()
 
 
-def window_derivatives(state0: torch.Tensor, actions: torch.Tensor, perturbed_steps: int, eps: float, **env_options):
+def final_state_weights(env: HandReorientVectorEnv, cube_only: bool = False) -> torch.Tensor:
+    """A fixed random weighting of the final state: positions, and a tenth of that on velocities; with ``cube_only``
+    the cube's columns alone (the cube moves only through the contacts, so that its part checks them alone)."""
+    n = env.coord_count + env.dof_count
+    weights = torch.zeros(env.state_dim)
+    weights[:n] = torch.rand(n, generator=torch.Generator().manual_seed(1))
+    weights[env.coord_count :] *= 0.1
+    if cube_only:
+        cube = torch.zeros(env.state_dim)
+        cube[DOFS : DOFS + 7] = 1.0
+        cube[env.coord_count + DOFS : env.coord_count + DOFS + 6] = 1.0
+        weights *= cube
+    return weights
+
+
+def window_derivatives(
+    state0: torch.Tensor, actions: torch.Tensor, perturbed_steps: int, eps: float, cube_only: bool = False, **env_options
+):
     """Autograd and central-difference derivatives of ``return + w . final_state`` over the first steps' actions.
 
+    :param cube_only: weight the cube's final state only (:func:`final_state_weights`)
     :return: autograd and finite-difference ``(perturbed_steps, act_dim)``, and the final states of the batch
     """
     horizon, act_dim = actions.shape
@@ -66,11 +89,7 @@ def window_derivatives(state0: torch.Tensor, actions: torch.Tensor, perturbed_st
         t, j = divmod(k, act_dim)
         offsets[t, 2 * k + 1, j] = eps
         offsets[t, 2 * k + 2, j] = -eps
-    weights = torch.zeros(env.state_dim)
-    weights[: env.coord_count + env.dof_count] = torch.rand(
-        env.coord_count + env.dof_count, generator=torch.Generator().manual_seed(1)
-    )
-    weights[env.coord_count :] *= 0.1
+    weights = final_state_weights(env, cube_only)
     controls = actions.clone().requires_grad_(True)
     total = torch.zeros(num_envs)
     for t in range(horizon):
@@ -106,22 +125,124 @@ def test_window_gradients_match_finite_differences_in_the_air(options):
     assert error < 5e-3 and cosine > 0.9999, f"relative error {error:.2e}, cosine {cosine:.7f}"
 
 
-@pytest.mark.parametrize("horizon, rtol, min_cosine", [(1, 0.05, 0.999), (4, 0.3, 0.98)])
-def test_window_gradients_match_finite_differences_with_the_cube_held(horizon, rtol, min_cosine):
-    """The cube resting in the palm under the fingers: dR/du through the penalty contacts.
+#: held starts: (passive steps after the cube is placed in the palm, seed of the window's actions)
+HELD_STARTS = [(20, 2), (30, 1), (45, 0)]
+#: one step through the grip: eps 3e-3 sits between float32's noise, whose error grows as 1 / eps (at (30, 1): 1.1e-2
+#: at 1e-3, 2.4e-2 at 3e-4, 8.9e-2 at 1e-4), and the grip's kinks (4.2e-2 at 1e-2)
+HELD_EPS = 3e-3
+#: measured (CPU) at the three starts: relative error 3.5e-2, 3.7e-3, 1.1e-2, cosine > 0.99976. With the gradient 20 %
+#: too large the error is ~0.2; with the contact forces left off the tape 0.28-0.35
+HELD_RTOL, HELD_MIN_COSINE = 5e-2, 0.9995
+#: the cube's part alone, which only the contacts move: 0.12, 1.2e-2, 3.3e-2, cosine > 0.9953. Autograd takes each
+#: step's contact points and normals as detected, fixed for the step; between the cube's box and the hand's capsules
+#: and palm they move with the bodies, which the finite difference sees (docs/manipulation.md). Without the contact
+#: forces on the tape the cosine is -0.25 to 0.19.
+CUBE_RTOL, CUBE_MIN_COSINE = 0.2, 0.99
 
-    eps 1e-3: the grip's kinks (contacts opening and closing, stick-slip) show at 1e-2 already in one step. The
-    tolerance widens with the window: the contacts are detected at every step from the perturbed states, off the tape,
-    and the return itself has kinks there; from 8 steps on the two no longer agree (docs/manipulation.md). Measured
-    here: 1 step 1.1e-2 (cosine 0.99996), 4 steps 0.17 (0.990).
-    """
-    state0 = hand_state(HandReorientVectorEnv(num_envs=1), settle=30)
-    ad, fd, final = window_derivatives(state0, random_actions(horizon, seed=1), perturbed_steps=1, eps=1e-3)
+
+def held_derivatives(settle: int, seed: int, cube_only: bool = False):
+    state0 = hand_state(HandReorientVectorEnv(num_envs=1), settle=settle)
+    ad, fd, final = window_derivatives(
+        state0, random_actions(1, seed=seed), perturbed_steps=1, eps=HELD_EPS, cube_only=cube_only
+    )
     rest_z = HandReorientVectorEnv.cube_rest[2]
     assert float((final[:, CUBE_Z] - rest_z).abs().max()) < 0.01, "the cube must stay in the palm"
-    assert float(fd.abs().max()) > 0.1, "the return must depend on the actions through the contacts"
+    return ad, fd
+
+
+@pytest.mark.parametrize("settle, seed", HELD_STARTS)
+def test_one_step_gradients_match_finite_differences_with_the_cube_held(settle, seed):
+    """The cube resting in the palm under the fingers: dR/du through the penalty contacts, for one control step."""
+    ad, fd = held_derivatives(settle, seed)
     error, cosine = relative_error(ad, fd)
-    assert error < rtol and cosine > min_cosine, f"relative error {error:.2e}, cosine {cosine:.7f}"
+    assert error < HELD_RTOL and cosine > HELD_MIN_COSINE, f"relative error {error:.2e}, cosine {cosine:.7f}"
+    ad, fd = held_derivatives(settle, seed, cube_only=True)
+    assert float(fd.abs().max()) > 0.1, "the cube must depend on the actions through the contacts"
+    error, cosine = relative_error(ad, fd)
+    assert error < CUBE_RTOL and cosine > CUBE_MIN_COSINE, f"cube: relative error {error:.2e}, cosine {cosine:.7f}"
+
+
+def test_finite_differences_catch_contact_forces_left_off_the_tape(monkeypatch):
+    """Newton's contact forces recorded without their adjoint (the forward unchanged): the held check must fail."""
+    launch = wp.launch
+
+    def contacts_off_the_tape(*args, **kwargs):
+        kernel = kwargs.get("kernel", args[0] if args else None)
+        if getattr(kernel, "key", None) == "eval_body_contact":
+            kwargs["record_tape"] = False
+        return launch(*args, **kwargs)
+
+    monkeypatch.setattr(wp, "launch", contacts_off_the_tape)
+    error, _ = relative_error(*held_derivatives(*HELD_STARTS[1]))
+    assert error > 2 * HELD_RTOL, f"without the contacts' adjoint the relative error was only {error:.2e}"
+    _, cosine = relative_error(*held_derivatives(*HELD_STARTS[1], cube_only=True))
+    assert cosine < CUBE_MIN_COSINE, f"without the contacts' adjoint the cube's cosine was {cosine:.4f}"
+
+
+def composed_window_gradients(state0: torch.Tensor, actions: torch.Tensor, **env_options):
+    """dR/du of a window, taped whole, and composed by the chain rule from its first step and the rest.
+
+    The rest runs from the first step's state in an env of its own, so that nothing the first step recorded is touched
+    after it: ``lambda = d(rest of the return + w . final state) / d s1``, then ``d(r0 + lambda . s1) / du0``.
+
+    :return: the whole window's and the composed ``(horizon, act_dim)`` gradients
+    """
+
+    def make() -> HandReorientVectorEnv:
+        return HandReorientVectorEnv(num_envs=1, max_episode_steps=None, autoreset=False, stochastic_init=False, **env_options)
+
+    def window_return(env: HandReorientVectorEnv, state: torch.Tensor, controls: torch.Tensor) -> torch.Tensor:
+        env.reset(seed=0)
+        env.set_state(state)
+        total = torch.zeros(1)
+        for t in range(controls.shape[0]):
+            _, reward, terminated, truncated, _ = env.step(controls[t][None])
+            assert not bool((terminated | truncated).any()), "the window must not end"
+            total = total + reward
+        return total[0] + env.get_state()[0] @ final_state_weights(env)
+
+    controls = actions.clone().requires_grad_(True)
+    window_return(make(), state0[None], controls).backward()
+    first_env = make()
+    first_env.reset(seed=0)
+    first_env.set_state(state0[None])
+    first = actions[:1].clone().requires_grad_(True)
+    _, reward, _, _, _ = first_env.step(first)
+    state1 = first_env.get_state()
+    start = state1.detach().clone().requires_grad_(True)
+    later = actions[1:].clone().requires_grad_(True)
+    costate, later_grad = torch.autograd.grad(window_return(make(), start, later), (start, later))
+    (reward[0] + (state1 * costate).sum()).backward()
+    return controls.grad, torch.cat((first.grad, later_grad))
+
+
+@pytest.mark.parametrize("options", [{}, {"graph_capture": False, "recompute": False}], ids=["graphs", "tapes"])
+def test_a_held_windows_gradient_is_its_steps_gradients_composed(options):
+    """Four steps through the grip, where no finite difference is a reference (the first action's derivative against
+    central differences: relative errors 0.11-1.3 and cosines down to -0.13 over nine held starts), but the chain rule
+    is, exactly: with each step's gradient checked above, the window's is their composition."""
+    state0 = hand_state(HandReorientVectorEnv(num_envs=1), settle=HELD_STARTS[1][0])
+    whole, composed = composed_window_gradients(state0, random_actions(4, seed=HELD_STARTS[1][1]), **options)
+    assert float(whole[0].abs().max()) > 0.1
+    torch.testing.assert_close(whole, composed, rtol=1e-5, atol=1e-6)
+
+
+def test_the_composition_catches_contacts_shared_across_recorded_steps(monkeypatch):
+    """The tape keeps references: recorded steps sharing one contacts buffer give a whole-window gradient in which each
+    step's backward sees the last step's contacts; the composed one does not (measured: 4.6 % apart)."""
+    fresh_buffers = LocomotionVectorEnv.recorded_step_buffers
+
+    def shared_contacts(self):
+        buffers = fresh_buffers(self)
+        buffers.contacts = self._scratch_contacts
+        return buffers
+
+    monkeypatch.setattr(LocomotionVectorEnv, "recorded_step_buffers", shared_contacts)
+    state0 = hand_state(HandReorientVectorEnv(num_envs=1), settle=HELD_STARTS[1][0])
+    whole, composed = composed_window_gradients(
+        state0, random_actions(4, seed=HELD_STARTS[1][1]), graph_capture=False, recompute=False
+    )
+    assert float((whole - composed).abs().max()) > 1e-2 * float(composed.abs().max())
 
 
 def test_finite_differences_catch_shared_featherstone_buffers(monkeypatch):
