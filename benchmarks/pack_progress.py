@@ -1,4 +1,5 @@
-"""Move the finished runs' per-update logs (SB3's ``progress*.csv``) under ``benchmarks/results/`` into one archive.
+"""Move the finished runs' per-update logs (SB3's ``progress*.csv``) and run logs (a study run's ``<algo>_seed<N>.log``,
+beside its folder) under ``benchmarks/results/`` into one archive.
 
     python -m benchmarks.pack_progress                 # pack, then delete the loose files it packed
     python -m benchmarks.pack_progress --keep          # pack, keep the loose files
@@ -11,7 +12,8 @@ log where none lies beside it (``common.progress_texts``) and read the same numb
 :data:`common.PROGRESS_ARCHIVE` stay, a loose file of the same path replaces its packed copy. A run whose
 ``curve.json`` says it is unfinished is left alone: it is still writing its log (or will resume and write the next).
 The archive is written the same way for the same files (sorted, no times or owners), so packing again without
-changes gives the same bytes.
+changes gives the same bytes. Run logs are kept whole, of every figure: the study's report reads the error a run ended
+with from them (``benchmarks.study.files.log_error``, which finds a packed log as the readers of per-update logs do).
 """
 
 from __future__ import annotations
@@ -55,6 +57,16 @@ def loose_logs(results: Path) -> list[Path]:
     return sorted(found)
 
 
+def loose_run_logs(results: Path) -> list[Path]:
+    """The run logs (``<run>.log`` beside a run's folder) of the finished runs under ``results``, every figure's."""
+    found = []
+    for log in results.rglob("*.log"):
+        run = log.with_suffix("")
+        if (run / "curve.json").is_file() and not _unfinished(run):
+            found.append(log)
+    return sorted(found)
+
+
 def kept_columns(text: str) -> str:
     """A per-update log with only the :data:`common.PACKED_COLUMNS` it has, in its own order, its values untouched.
 
@@ -92,17 +104,21 @@ def main() -> None:
     parser.add_argument("--archive-only", action="store_true", help="rewrite the archive alone, reading no loose file")
     args = parser.parse_args()
     logs = [] if args.archive_only else loose_logs(RESULTS)
-    texts = {name: text for name, text in packed_progress().items() if not name.startswith(NOT_KEPT)}
+    run_logs = [] if args.archive_only else loose_run_logs(RESULTS)
+    packed = packed_progress()
+    texts = {name: text for name, text in packed.items() if name.endswith(".csv") and not name.startswith(NOT_KEPT)}
     texts.update({str(path.relative_to(RESULTS)): path.read_text() for path in logs})
     texts = {name: kept_columns(text) for name, text in texts.items()}
+    texts.update({name: text for name, text in packed.items() if name.endswith(".log")})
+    texts.update({str(path.relative_to(RESULTS)): path.read_text(errors="replace") for path in run_logs})
     write_archive(texts, PROGRESS_ARCHIVE)
     raw = sum(len(text.encode()) for text in texts.values())
     print(
         f"{PROGRESS_ARCHIVE.relative_to(RESULTS.parent.parent)}: {len(texts)} logs, {raw / 2**20:.1f} MB in "
-        f"{PROGRESS_ARCHIVE.stat().st_size / 2**20:.1f} MB ({len(logs)} loose files packed)"
+        f"{PROGRESS_ARCHIVE.stat().st_size / 2**20:.1f} MB ({len(logs) + len(run_logs)} loose files packed)"
     )
     if not args.keep:
-        for path in logs:
+        for path in logs + run_logs:
             path.unlink()
 
 

@@ -90,3 +90,30 @@ def test_the_reports_read_the_same_numbers_from_a_packed_log(modules, monkeypatc
     assert set(after) == set(before) - {"train/loss"}
     for key, values in after.items():
         assert np.array_equal(values, before[key], equal_nan=True), key
+
+
+def test_finished_runs_logs_are_packed_whole_and_their_errors_still_read(modules, monkeypatch) -> None:
+    """A run log (beside its folder) of a finished run goes into the archive as it is, of every figure (classic's
+    too, whose per-update logs are not kept); the report's error column reads it from there."""
+    common, pack_progress, results = modules
+    from benchmarks.study.files import log_error
+
+    log_text = "# sitting 1\nTraceback (most recent call last):\n  File x\nOutlierTrainingError: every env\n"
+    done = results / "study" / "classic" / "rpo" / "WarpPendulum-v0" / "rpo_seed0"
+    done.mkdir(parents=True)
+    (done / "curve.json").write_text(json.dumps({"finished": True, "curve": []}))
+    done.with_name("rpo_seed0.log").write_text(log_text)
+    running = _run(results, "b", False, {})
+    running.with_name("rpo_seed0.log").write_text("# sitting 1\n")
+    monkeypatch.setattr(sys, "argv", ["pack_progress.py"])
+    pack_progress.main()
+    assert not done.with_name("rpo_seed0.log").exists() and running.with_name("rpo_seed0.log").exists()
+    monkeypatch.setattr(common, "_packed", None)
+    assert common.packed_progress()["study/classic/rpo/WarpPendulum-v0/rpo_seed0.log"] == log_text
+    assert log_error(done.with_name("rpo_seed0.log")) == "OutlierTrainingError: every env"
+    # rewriting the archive alone keeps the packed run logs
+    monkeypatch.setattr(sys, "argv", ["pack_progress.py", "--archive-only"])
+    monkeypatch.setattr(common, "_packed", None)
+    pack_progress.main()
+    monkeypatch.setattr(common, "_packed", None)
+    assert log_error(done.with_name("rpo_seed0.log")) == "OutlierTrainingError: every env"

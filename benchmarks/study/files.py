@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from benchmarks import common
 from benchmarks.common import RESULTS
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -44,17 +45,29 @@ def is_finished(saved: dict[str, Any] | None, budget: int) -> bool:
 
 
 def log_error(log: Path) -> str | None:
-    """The exception a run's last sitting ended with, from its log (None if it ended without one)."""
+    """The exception a run's last sitting ended with, from its log, loose or packed (None if it ended without one)."""
     try:
         lines = log.read_text(errors="replace").splitlines()
     except OSError:
-        return None
+        lines = packed_log(log)
+        if lines is None:
+            return None
     starts = [i for i, line in enumerate(lines) if line.startswith("# ")]
     last = lines[starts[-1] :] if starts else lines
     if not any(line.startswith("Traceback") for line in last):
         return None
     errors = [line for line in last if line and not line.startswith(" ") and ("Error" in line or "Exception" in line)]
     return errors[-1] if errors else "a traceback (see the log)"
+
+
+def packed_log(log: Path) -> list[str] | None:
+    """The lines of a run log that ``benchmarks.pack_progress`` moved into the archive (None if it is not there)."""
+    try:
+        key = log.resolve().relative_to(common.RESULTS.resolve()).as_posix()
+    except ValueError:  # a run outside results/ (a smoke test's folder) has nothing packed
+        return None
+    text = common.packed_progress().get(key)
+    return None if text is None else text.splitlines()
 
 
 def now() -> str:
