@@ -23,7 +23,9 @@ def _run(work: Path, name: str, finished: bool) -> Path:
     return run
 
 
-def test_a_save_keeps_the_unfinished_runs_alone_and_a_restore_brings_them_back(tmp_path):
+def test_a_save_keeps_the_unfinished_runs_alone_and_a_restore_brings_them_back(tmp_path, monkeypatch):
+    for variable in ("GIT_AUTHOR_NAME", "GIT_COMMITTER_NAME", "GIT_AUTHOR_EMAIL", "GIT_COMMITTER_EMAIL"):
+        monkeypatch.setenv(variable, "test@example.invalid" if "EMAIL" in variable else "test")  # a CI machine has none
     repo, work = tmp_path / "repo", tmp_path / "study"
     subprocess.run(["git", "init", "-q", str(repo)], check=True)
     going, done = _run(work, "rpo_seed0", finished=False), _run(work, "rpo_seed1", finished=True)
