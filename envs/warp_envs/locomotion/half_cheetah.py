@@ -7,12 +7,12 @@ from typing import TYPE_CHECKING, Any
 
 import gymnasium
 import numpy as np
-import torch
 import warp as wp
 from gymnasium import spaces
 
-from warp_envs.kernels.locomotion import planar_observe, planar_run_reward
-from warp_envs.locomotion.base import LocomotionVectorEnv, SimulationOptions, joint_state_names, newton, nonnegative
+from warp_envs.kernels.locomotion import planar_run_reward
+from warp_envs.locomotion.base import SimulationOptions, joint_state_names, newton
+from warp_envs.locomotion.planar import PlanarVectorEnv
 from warp_envs.rendering import import_mujoco
 from warp_envs.single_env import WarpSingleEnv
 
@@ -25,7 +25,7 @@ HALF_CHEETAH_XML = os.path.join(os.path.dirname(gymnasium.__file__), "envs", "mu
 _JOINTS = ("bthigh", "bshin", "bfoot", "fthigh", "fshin", "ffoot")
 
 
-class HalfCheetahVectorEnv(LocomotionVectorEnv):
+class HalfCheetahVectorEnv(PlanarVectorEnv):
     """The DFlex HalfCheetah task: a planar two-legged runner rewarded for running forward (+x); it never terminates.
 
     - Model: Gymnasium's ``half_cheetah.xml`` (torso with head, back and front thigh / shin / foot; root = x slide,
@@ -87,15 +87,14 @@ class HalfCheetahVectorEnv(LocomotionVectorEnv):
     ) -> None:
         self.action_strength = float(action_strength)
         self.action_penalty = float(action_penalty)
-        self.reset_position_noise, self.reset_velocity_noise = nonnegative(
-            type(self).__name__, reset_position_noise=reset_position_noise, reset_velocity_noise=reset_velocity_noise
-        )
         super().__init__(
             num_envs,
             spaces.Box(-np.inf, np.inf, shape=(17,), dtype=np.float32),
             spaces.Box(-1.0, 1.0, shape=(6,), dtype=np.float32),
             max_episode_steps,
             stochastic_init,
+            reset_position_noise,
+            reset_velocity_noise,
             **simulation_kwargs,
         )
 
@@ -123,9 +122,6 @@ class HalfCheetahVectorEnv(LocomotionVectorEnv):
     def action_gains(self) -> list[float]:
         return [self.action_strength] * 6
 
-    def launch_observe(self, state, obs) -> None:
-        self.launch_obs_kernel(planar_observe, (state.shape[0], self.obs_dim), [state], obs)
-
     def launch_task(self, obs, action, bad, reward, terminated) -> None:
         self.launch(
             planar_run_reward,
@@ -141,17 +137,6 @@ class HalfCheetahVectorEnv(LocomotionVectorEnv):
         # Our rootz is measured from the anchor we moved to root_height (build_robot); MuJoCo's from the torso's 0.7 m.
         qpos[1] += self.root_height - 0.7
         return qpos
-
-    def sample_initial_state(self, num: int, generator: torch.Generator) -> torch.Tensor:
-        state = self.rest_state().expand(num, -1).clone()
-        if self.stochastic_init:
-            noise = self.uniform(num, [-1.0] * self.state_dim, [1.0] * self.state_dim, generator)
-            position, velocity = self.reset_position_noise, self.reset_velocity_noise
-            state[:, 0:2] += position * noise[:, 0:2]
-            state[:, 2] = position * noise[:, 2]
-            state[:, 3:9] += position * noise[:, 3:9]
-            state[:, 9:18] = velocity * noise[:, 9:18]
-        return state
 
 
 class HalfCheetahEnv(WarpSingleEnv):

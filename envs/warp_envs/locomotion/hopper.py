@@ -7,11 +7,11 @@ from typing import TYPE_CHECKING, Any
 
 import gymnasium
 import numpy as np
-import torch
 from gymnasium import spaces
 
-from warp_envs.kernels.locomotion import hopper_reward, planar_observe
-from warp_envs.locomotion.base import LocomotionVectorEnv, SimulationOptions, joint_state_names, newton, nonnegative
+from warp_envs.kernels.locomotion import hopper_reward
+from warp_envs.locomotion.base import SimulationOptions, joint_state_names, newton
+from warp_envs.locomotion.planar import PlanarVectorEnv
 from warp_envs.rendering import import_mujoco
 from warp_envs.single_env import WarpSingleEnv
 
@@ -22,7 +22,7 @@ if TYPE_CHECKING:
 HOPPER_XML = os.path.join(os.path.dirname(gymnasium.__file__), "envs", "mujoco", "assets", "hopper.xml")
 
 
-class HopperVectorEnv(LocomotionVectorEnv):
+class HopperVectorEnv(PlanarVectorEnv):
     """The DFlex Hopper task: a one-legged planar robot rewarded for hopping forward (+x).
 
     - Model: Gymnasium's ``hopper.xml`` (torso, thigh, leg, foot; root = x slide, z slide, pitch hinge), with DFlex's
@@ -88,15 +88,14 @@ class HopperVectorEnv(LocomotionVectorEnv):
         self.height_tolerance = float(height_tolerance)
         self.max_angle = float(max_angle)
         self.action_penalty = float(action_penalty)
-        self.reset_position_noise, self.reset_velocity_noise = nonnegative(
-            type(self).__name__, reset_position_noise=reset_position_noise, reset_velocity_noise=reset_velocity_noise
-        )
         super().__init__(
             num_envs,
             spaces.Box(-np.inf, np.inf, shape=(11,), dtype=np.float32),
             spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32),
             max_episode_steps,
             stochastic_init,
+            reset_position_noise,
+            reset_velocity_noise,
             **simulation_kwargs,
         )
 
@@ -122,9 +121,6 @@ class HopperVectorEnv(LocomotionVectorEnv):
     def action_gains(self) -> list[float]:
         return [self.action_strength] * 3
 
-    def launch_observe(self, state, obs) -> None:
-        self.launch_obs_kernel(planar_observe, (state.shape[0], self.obs_dim), [state], obs)
-
     def launch_task(self, obs, action, bad, reward, terminated) -> None:
         self.launch(
             hopper_reward,
@@ -149,17 +145,6 @@ class HopperVectorEnv(LocomotionVectorEnv):
         # MuJoCo's rootz slide has ref 1.25: its coordinate is the torso's height, ours the height relative to the start.
         qpos[1] += 1.25
         return qpos
-
-    def sample_initial_state(self, num: int, generator: torch.Generator) -> torch.Tensor:
-        state = self.rest_state().expand(num, -1).clone()
-        if self.stochastic_init:
-            noise = self.uniform(num, [-1.0] * self.state_dim, [1.0] * self.state_dim, generator)
-            position, velocity = self.reset_position_noise, self.reset_velocity_noise
-            state[:, 0:2] += position * noise[:, 0:2]
-            state[:, 2] = position * noise[:, 2]
-            state[:, 3:6] += position * noise[:, 3:6]
-            state[:, 6:12] = velocity * noise[:, 6:12]
-        return state
 
 
 class HopperEnv(WarpSingleEnv):
