@@ -197,8 +197,9 @@ class HugeFirstStepEnv(PointMassEnv):
 
 @pytest.mark.parametrize("sync_free", [True, False])
 def test_a_window_whose_every_env_is_an_outlier_is_reported_as_such_and_not_as_non_finite(sync_free):
+    # every env may be left out (dR_du_outlier_max_fraction=1): the update is skipped
     model = RPO("MlpPolicy", HugeFirstStepEnv(num_envs=4), n_steps=8, policy_kwargs=SMALL, critic_iterations=1,
-                max_consecutive_nonfinite=3, sync_free=sync_free)  # fmt: skip
+                max_consecutive_nonfinite=3, sync_free=sync_free, dR_du_outlier_max_fraction=1.0)  # fmt: skip
     with warnings.catch_warnings(record=True) as caught, pytest.raises(NonFiniteTrainingError) as raised:
         warnings.simplefilter("always")
         model.learn(8 * 4 * 6)
@@ -277,3 +278,26 @@ def test_clip_mode_keeps_an_outlying_env_in_every_update():
 def test_an_unknown_outlier_mode_is_refused():
     with pytest.raises(ValueError, match="dR_du_outlier_mode"):
         RPO("MlpPolicy", PointMassEnv(num_envs=2), dR_du_outlier_mode="drop")
+
+
+@pytest.mark.parametrize("sync_free", [True, False])
+def test_more_outliers_than_the_bound_are_clipped_instead_of_left_out(sync_free):
+    """Every env an outlier of the window's median (a reward spike shared by all): with the default bound a quarter of
+    the envs, none is left out; their outlying steps are clipped, the updates go on, and one warning per learn() says
+    so."""
+    model = RPO("MlpPolicy", HugeFirstStepEnv(num_envs=4), n_steps=8, policy_kwargs=SMALL, critic_iterations=1,
+                max_consecutive_nonfinite=3, sync_free=sync_free)  # fmt: skip
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        model.learn(8 * 4 * 6)  # more windows than max_consecutive_nonfinite: nothing is skipped
+    stats = model._rollout_stats
+    assert stats["excluded_envs"] == 0 and stats["dR_du_outlier_fallback"] == 1 and stats["dR_du_clipped_steps"] >= 4
+    assert model._guard.consecutive_skips == 0  # no update was skipped
+    warned = [str(warning.message) for warning in caught if issubclass(warning.category, RuntimeWarning)]
+    assert len(warned) == 1 and "6 of 6 windows" in warned[0] and "dR_du_outlier_max_fraction" in warned[0], warned
+
+
+def test_an_outlier_bound_outside_0_1_is_refused():
+    for fraction in (0.0, 1.5):
+        with pytest.raises(ValueError, match="dR_du_outlier_max_fraction"):
+            RPO("MlpPolicy", PointMassEnv(num_envs=2), dR_du_outlier_max_fraction=fraction)

@@ -169,6 +169,29 @@ def clip_dR_du_outliers(dR_du: torch.Tensor, finite_envs: torch.Tensor, ratio: f
     return over.sum()
 
 
+def settle_outliers(
+    dR_du: torch.Tensor,
+    finite_envs: torch.Tensor,
+    outlier_envs: torch.Tensor,
+    ratio: float,
+    mode: str,
+    max_fraction: float,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """What becomes of a window's outliers (:func:`dR_du_outliers`): in ``"clip"`` mode, and in ``"exclude"`` mode where
+    more envs are outliers than ``max_fraction`` of the finite ones, their outlying steps are clipped in place
+    (:func:`clip_dR_du_outliers`) and the envs kept; otherwise they stay to be left out. On the device, selected by a
+    mask: where nothing is clipped ``dR_du`` keeps its values bit for bit.
+
+    :return: the envs to leave out, the number of steps clipped, and whether ``"exclude"`` fell back to clipping
+    """
+    fallback = (outlier_envs.sum() > max_fraction * finite_envs.sum()) & (mode == "exclude")
+    clip = fallback | (mode == "clip")
+    clipped = dR_du.clone()
+    n_clipped = clip_dR_du_outliers(clipped, finite_envs, ratio)
+    dR_du.copy_(torch.where(clip, clipped, dR_du))
+    return outlier_envs & ~clip, torch.where(clip, n_clipped, torch.zeros_like(n_clipped)), fallback
+
+
 class TrainingGuard:
     """Warns about excluded envs and skipped updates from what each readout brought, and stops training after too
     many skipped iterations in a row.
@@ -209,6 +232,8 @@ class TrainingGuard:
             ratio = float(values.get("train/dR_du_max_over_median", np.nan))
             if np.isfinite(ratio):
                 tally["max_ratio"] = max(tally["max_ratio"], ratio)
+        if values.get("train/dR_du_outlier_fallback", 0):
+            tally["fallback_windows"] += 1
         if nonfinite > 0 and excluded < self.n_envs and self.warns:
             more = f"; {outliers} more for an outlying |dR/du| (train/excluded_envs_dR_du_outlier)" if outliers else ""
             warnings.warn(
@@ -234,6 +259,14 @@ class TrainingGuard:
                 f"left envs out of their updates for an outlying |dR/du| ({self._outlier_ratio_text()}), every value "
                 f"finite: {tally['env_windows']} env-windows in all, at most {tally['most']} of "
                 f"{self.n_envs} envs in a window (train/excluded_envs_dR_du_outlier)",
+                RuntimeWarning,
+                stacklevel=4,
+            )
+        if tally["fallback_windows"] and self.warns:
+            warnings.warn(
+                f"{self.name}: {tally['fallback_windows']} of {tally['windows']} windows of this learn() had more envs with "
+                f"an outlying |dR/du| than dR_du_outlier_max_fraction may leave out: their outlying steps' dR/du were "
+                "clipped to the limit instead and every env kept (train/dR_du_clipped_steps)",
                 RuntimeWarning,
                 stacklevel=4,
             )

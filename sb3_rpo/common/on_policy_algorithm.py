@@ -28,10 +28,10 @@ from sb3_rpo.common.guards import (
     NON_FINITE_ACTIONS,
     NonFiniteTrainingError,
     TrainingGuard,
-    clip_dR_du_outliers,
     dR_du_outliers,
     finite_windows,
     guarded_step,
+    settle_outliers,
     step_explained,
 )
 from sb3_rpo.common.policies import RPOPolicy, diagonal_gaussian_log_prob, squashed_gaussian_entropy_estimate
@@ -63,6 +63,7 @@ class DifferentiableOnPolicyAlgorithm(OnPolicyAlgorithm):
     :param dR_du_outlier_ratio: envs whose per-step ``|dR/du|`` exceeds this multiple of the window's median are left
         out of the window's updates; ``None`` keeps every finite window
     :param dR_du_outlier_mode: ``"exclude"`` an outlier's env, or ``"clip"`` its outlying steps' ``dR/du``
+    :param dR_du_outlier_max_fraction: the most envs ``"exclude"`` leaves out of a window (a share of its finite ones)
     :param max_consecutive_nonfinite: skipped iterations in a row before raising
     :param sync_free: read the iteration's decisions once per window instead of where they are made
     :param process_group: ``"auto"``, ``None`` or a ``torch.distributed`` process group, joined in :meth:`_setup_model`
@@ -100,6 +101,7 @@ class DifferentiableOnPolicyAlgorithm(OnPolicyAlgorithm):
         bootstrap_value_limit: float,
         dR_du_outlier_ratio: float | None,
         dR_du_outlier_mode: str,
+        dR_du_outlier_max_fraction: float,
         max_consecutive_nonfinite: int,
         sync_free: bool,
         process_group: Any,
@@ -115,6 +117,8 @@ class DifferentiableOnPolicyAlgorithm(OnPolicyAlgorithm):
             raise ValueError(f"dR_du_outlier_ratio must be above 1 or None, got {dR_du_outlier_ratio}")
         if dR_du_outlier_mode not in ("exclude", "clip"):
             raise ValueError(f"dR_du_outlier_mode must be 'exclude' or 'clip', got {dR_du_outlier_mode!r}")
+        if not 0.0 < dR_du_outlier_max_fraction <= 1.0:
+            raise ValueError(f"dR_du_outlier_max_fraction must be in (0, 1], got {dR_du_outlier_max_fraction}")
         self.env_kwargs = env_kwargs or {}
         self.process_group = process_group
         device = rank_device(process_group, resolve_device(env, device))
@@ -146,6 +150,7 @@ class DifferentiableOnPolicyAlgorithm(OnPolicyAlgorithm):
         self.bootstrap_value_limit = bootstrap_value_limit
         self.dR_du_outlier_ratio = dR_du_outlier_ratio
         self.dR_du_outlier_mode = dR_du_outlier_mode
+        self.dR_du_outlier_max_fraction = dR_du_outlier_max_fraction
         self.max_consecutive_nonfinite = max_consecutive_nonfinite
         self.sync_free = sync_free
         # SB3's count of updates (train/n_updates), in PPO's unit: the policy epochs in which at least one gradient step
@@ -538,11 +543,13 @@ class DifferentiableOnPolicyAlgorithm(OnPolicyAlgorithm):
         self._add_window_checks(rollout_buffer.actions, raw)  # before the exclusion overwrites the excluded actions
         finite_envs = finite_windows(rollout_buffer, returns, raw)
         outlier_envs, max_over_median = dR_du_outliers(rollout_buffer.dR_du, finite_envs, self.dR_du_outlier_ratio)
-        if self.dR_du_outlier_mode == "clip":
-            assert self.dR_du_outlier_ratio is not None
-            clipped = clip_dR_du_outliers(rollout_buffer.dR_du, finite_envs, self.dR_du_outlier_ratio)
-            self._device_values.add("train/dR_du_clipped_steps", clipped)
-            outlier_envs = torch.zeros_like(outlier_envs)  # kept, clipped
+        if self.dR_du_outlier_ratio is not None:
+            outlier_envs, clipped_steps, fallback = settle_outliers(
+                rollout_buffer.dR_du, finite_envs, outlier_envs, self.dR_du_outlier_ratio,
+                self.dR_du_outlier_mode, self.dR_du_outlier_max_fraction,
+            )  # fmt: skip
+            self._device_values.add("train/dR_du_clipped_steps", clipped_steps)
+            self._device_values.add("train/dR_du_outlier_fallback", fallback)
         usable = finite_envs & ~outlier_envs
         rollout_buffer.exclude_envs(~usable)
         data_parallel = self._data_parallel

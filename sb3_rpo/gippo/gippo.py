@@ -99,6 +99,8 @@ class GIPPO(RPO):
         of the window's updates (see :class:`~sb3_rpo.rpo.RPO`); ``None`` keeps every finite window
     :param dR_du_outlier_mode: ``"exclude"`` leaves an outlier's env out of the window's updates, ``"clip"`` scales its
         outlying steps' ``dR/du`` down to the limit (see :class:`~sb3_rpo.rpo.RPO`)
+    :param dR_du_outlier_max_fraction: the most envs of a window that ``"exclude"`` leaves out as outliers (beyond it they
+        are clipped; see :class:`~sb3_rpo.rpo.RPO`)
     :param max_consecutive_nonfinite: iterations in a row with non-finite values before raising
     :param sync_free: as :class:`~sb3_rpo.rpo.RPO`'s; GI-PPO's decisions (the fit's retries, alpha's rule) read a few
         numbers on the host per iteration whatever it is
@@ -142,6 +144,7 @@ class GIPPO(RPO):
         bootstrap_value_limit: float = 1e6,
         dR_du_outlier_ratio: float | None = 1e4,
         dR_du_outlier_mode: str = "exclude",
+        dR_du_outlier_max_fraction: float = 0.25,
         max_consecutive_nonfinite: int = 5,
         sync_free: bool = True,
         env_kwargs: dict[str, Any] | None = None,
@@ -200,6 +203,7 @@ class GIPPO(RPO):
             bootstrap_value_limit=bootstrap_value_limit,
             dR_du_outlier_ratio=dR_du_outlier_ratio,
             dR_du_outlier_mode=dR_du_outlier_mode,
+            dR_du_outlier_max_fraction=dR_du_outlier_max_fraction,
             max_consecutive_nonfinite=max_consecutive_nonfinite,
             sync_free=sync_free,
             capture_critic_update=False,

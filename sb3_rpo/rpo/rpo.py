@@ -108,6 +108,11 @@ class RPO(DifferentiableOnPolicyAlgorithm):
         as described; ``"clip"`` keeps the env in every update, the critic's and the observation statistics included,
         and scales each of its outlying steps' ``dR/du`` down to the norm ``dR_du_outlier_ratio`` times the window's
         median (``train/dR_du_clipped_steps``)
+    :param dR_du_outlier_max_fraction: the most envs of a window (a share of its finite ones) that ``"exclude"`` leaves
+        out as outliers: beyond it the outliers' steps are clipped instead, and the env kept (``train/dR_du_clipped_steps``);
+        more outliers than that says the window's median, not those envs, is off. 1.0 lets every env be left out
+        (the window's update is then skipped, :class:`~sb3_rpo.common.guards.OutlierTrainingError` after
+        ``max_consecutive_nonfinite`` such windows)
     :param max_consecutive_nonfinite: raise :class:`NonFiniteTrainingError` after this many iterations in a row
         that had to skip an update for non-finite values, or for having left every env out as an outlier of
         ``dR_du_outlier_ratio`` (:class:`OutlierTrainingError`, which says so)
@@ -177,6 +182,7 @@ class RPO(DifferentiableOnPolicyAlgorithm):
         bootstrap_value_limit: float = 1e6,
         dR_du_outlier_ratio: float | None = 1e4,
         dR_du_outlier_mode: str = "exclude",
+        dR_du_outlier_max_fraction: float = 0.25,
         max_consecutive_nonfinite: int = 5,
         sync_free: bool = True,
         capture_critic_update: bool | None = None,
@@ -224,6 +230,7 @@ class RPO(DifferentiableOnPolicyAlgorithm):
             bootstrap_value_limit=bootstrap_value_limit,
             dR_du_outlier_ratio=dR_du_outlier_ratio,
             dR_du_outlier_mode=dR_du_outlier_mode,
+            dR_du_outlier_max_fraction=dR_du_outlier_max_fraction,
             max_consecutive_nonfinite=max_consecutive_nonfinite,
             sync_free=sync_free,
             process_group=process_group,

@@ -42,6 +42,8 @@ class SHAC(RPO):
         out of the window's updates (see :class:`~sb3_rpo.rpo.RPO`); ``None`` keeps every finite window
     :param dR_du_outlier_mode: ``"exclude"`` leaves an outlier's env out of the window's updates, ``"clip"`` scales its
         outlying steps' ``dR/du`` down to the limit (see :class:`~sb3_rpo.rpo.RPO`)
+    :param dR_du_outlier_max_fraction: the most envs of a window that ``"exclude"`` leaves out as outliers (beyond it they
+        are clipped; see :class:`~sb3_rpo.rpo.RPO`)
     :param max_consecutive_nonfinite: iterations in a row with non-finite values before raising
     :param sync_free: keep the rollout and the update free of host synchronisation (see :class:`~sb3_rpo.rpo.RPO`)
     :param capture_critic_update: replay the critic phase as one CUDA graph (see :class:`~sb3_rpo.rpo.RPO`)
@@ -75,6 +77,7 @@ class SHAC(RPO):
         bootstrap_value_limit: float = 1e6,
         dR_du_outlier_ratio: float | None = 1e4,
         dR_du_outlier_mode: str = "exclude",
+        dR_du_outlier_max_fraction: float = 0.25,
         max_consecutive_nonfinite: int = 5,
         sync_free: bool = True,
         capture_critic_update: bool | None = None,
@@ -111,6 +114,7 @@ class SHAC(RPO):
             bootstrap_value_limit=bootstrap_value_limit,
             dR_du_outlier_ratio=dR_du_outlier_ratio,
             dR_du_outlier_mode=dR_du_outlier_mode,
+            dR_du_outlier_max_fraction=dR_du_outlier_max_fraction,
             max_consecutive_nonfinite=max_consecutive_nonfinite,
             sync_free=sync_free,
             capture_critic_update=capture_critic_update,
