@@ -79,7 +79,9 @@ WarpHopper-v0:
   clip_range_high: 0.2
   policy_kwargs: "dict(net_arch=[400, 200, 100], log_std_init=-1.0)"
 
-# WarpAnt-v0: not measured yet (a first CPU run of 1M steps, 64 envs: benchmarks/README.md); budget of the SHAC paper.
+# WarpAnt-v0: 4900 +- 0 after 1049k steps (one seed so far, no spread yet): the final return (mean of the last 3
+# evaluations of 16 deterministic 1000-step episodes) of seed 0, python -m benchmarks.study suite on the 2-core CPU,
+# 64 envs; SHAC's entry reached 3621 on the same seed. Budget of the SHAC paper.
 # Rates and dR/du normalisation as for WarpHopper-v0 (the paper's actor rate, SHAC's critic, both decaying linearly).
 WarpAnt-v0:
   n_envs: 64
