@@ -217,6 +217,15 @@ FIGURES: dict[str, Figure] = {
             Variant("rpo_outlier_clip", "rpo", {"dR_du_outlier_mode": "clip"}, "outlying steps' dR/du clipped, env kept"),
             SHAC_SHIPPED,
             Variant("shac_outlier_clip", "shac", {"dR_du_outlier_mode": "clip"}, "outlying steps' dR/du clipped, env kept"),
+            # at the shipped ratio 1e4 the guard hardly fires on Hopper (RPO's largest ratio on seed 0: 7257): at 1e3 it
+            # does, which is where the two modes can differ
+            Variant("rpo_ratio1e3", "rpo", {"dR_du_outlier_ratio": 1000.0}, "dR_du_outlier_ratio 1e3, the env left out"),
+            Variant(
+                "rpo_ratio1e3_clip",
+                "rpo",
+                {"dR_du_outlier_ratio": 1000.0, "dR_du_outlier_mode": "clip"},
+                "dR_du_outlier_ratio 1e3, outlying steps' dR/du clipped",
+            ),
         ),
         # the suite's evaluation (16 episodes every 65,536 steps) at the Hopper figure's budget and threshold
         protocols={
