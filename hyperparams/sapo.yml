@@ -59,7 +59,9 @@ WarpHopper-v0:
   n_critic_minibatches: 4
   policy_kwargs: "dict(net_arch=[400, 200, 100], log_std_init=-1.0)"
 
-# WarpAnt-v0: not measured yet (GPU budget).
+# WarpAnt-v0: 5168 +- 0 after 1049k steps (one seed so far, no spread yet): the final return (mean of the last 3
+# evaluations of 16 deterministic 1000-step episodes) of seed 0, python -m benchmarks.study suite on the 2-core CPU,
+# 64 envs; RPO's entry reached 4900 and SHAC's 3621 on the same seed.
 WarpAnt-v0:
   n_envs: 64
   n_timesteps: !!float 4.096e6
