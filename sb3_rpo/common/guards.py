@@ -151,19 +151,25 @@ def dR_du_outliers(dR_du: torch.Tensor, finite_envs: torch.Tensor, ratio: float 
     return finite_envs & defined & (largest > ratio * median), max_over_median
 
 
-def clip_dR_du_outliers(dR_du: torch.Tensor, finite_envs: torch.Tensor, ratio: float) -> torch.Tensor:
+def clip_dR_du_outliers(
+    dR_du: torch.Tensor, finite_envs: torch.Tensor, ratio: float, enabled: torch.Tensor | None = None
+) -> torch.Tensor:
     """Scale, in place, every step's ``dR/du`` of a finite env whose norm exceeds ``ratio`` times the window's median
     down to that norm (the direction is kept); the alternative to leaving the env out (``dR_du_outlier_mode="clip"``).
 
     :param dR_du: ``(H, N, act_dim)`` the window's dR/du, scaled in place
     :param finite_envs: ``(N,)`` the envs whose values are all finite (only they set the median and are scaled)
     :param ratio: ``dR_du_outlier_ratio``
+    :param enabled: a bool 0-d tensor that gates the whole clip on the device (None: clip); where it is false every step
+        is scaled by exactly 1, which leaves ``dR_du`` as it was bit for bit
     :return: how many steps were scaled (a 0-d tensor)
     """
     norms = dR_du.double().norm(dim=-1)
     finite_norms = torch.where(finite_envs, norms, torch.full_like(norms, float("nan")))
     limit = ratio * finite_norms.nanmedian()
     over = finite_envs & (limit > 0) & (norms > limit)
+    if enabled is not None:
+        over = over & enabled
     scale = torch.where(over, limit / norms.clamp(min=torch.finfo(torch.float64).tiny), torch.ones_like(norms))
     dR_du.mul_(scale.to(dR_du.dtype)[..., None])
     return over.sum()
@@ -179,17 +185,14 @@ def settle_outliers(
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """What becomes of a window's outliers (:func:`dR_du_outliers`): in ``"clip"`` mode, and in ``"exclude"`` mode where
     more envs are outliers than ``max_fraction`` of the finite ones, their outlying steps are clipped in place
-    (:func:`clip_dR_du_outliers`) and the envs kept; otherwise they stay to be left out. On the device, selected by a
-    mask: where nothing is clipped ``dR_du`` keeps its values bit for bit.
+    (:func:`clip_dR_du_outliers`) and the envs kept; otherwise they stay to be left out. Decided on the device: where
+    nothing is clipped ``dR_du`` keeps its values bit for bit.
 
     :return: the envs to leave out, the number of steps clipped, and whether ``"exclude"`` fell back to clipping
     """
     fallback = (outlier_envs.sum() > max_fraction * finite_envs.sum()) & (mode == "exclude")
     clip = fallback | (mode == "clip")
-    clipped = dR_du.clone()
-    n_clipped = clip_dR_du_outliers(clipped, finite_envs, ratio)
-    dR_du.copy_(torch.where(clip, clipped, dR_du))
-    return outlier_envs & ~clip, torch.where(clip, n_clipped, torch.zeros_like(n_clipped)), fallback
+    return outlier_envs & ~clip, clip_dR_du_outliers(dR_du, finite_envs, ratio, enabled=clip), fallback
 
 
 class TrainingGuard:
