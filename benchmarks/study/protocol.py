@@ -161,6 +161,14 @@ SHAC_SHIPPED = Variant("shac", "shac", description="hyperparams/shac.yml as ship
 SAPO_SHIPPED = Variant("sapo", "sapo", description="hyperparams/sapo.yml as shipped")
 PPO_SHIPPED = Variant("ppo", "ppo", description="hyperparams/ppo.yml as shipped (SB3's PPO)")
 GIPPO_SHIPPED = Variant("gippo", "gippo", description="hyperparams/gippo.yml as shipped (GI-PPO)")
+#: the quadruped's fixes, one per method that failed there with its shipped entry (the same budget of tuning for each).
+#: RPO: the temperature tuned towards -0.5 x action dim from 0.2, SAPO's rule and SAPO's start, the one method that
+#: stands there (and the best of the Hopper and CartPole entropy ablations). SHAC has no entropy term (SHAC with one is
+#: SAPO); its fix is AHAC's remedy for SHAC on the Anymal, a shorter window through the contacts.
+RPO_ENT_AUTO = Variant(
+    "rpo_ent_auto", "rpo", {"ent_coef": "auto_0.2"}, "entropy temperature tuned from 0.2 towards -0.5 x action dim"
+)
+SHAC_WINDOW_16 = Variant("shac_window16", "shac", {"n_steps": 16}, "16-step windows instead of 32")
 FIGURES: dict[str, Figure] = {
     "classic": Figure(
         "RPO against SHAC, SAPO and PPO on the classic envs, every method with its shipped YAML entry",
@@ -212,6 +220,19 @@ FIGURES: dict[str, Figure] = {
             for v in (RPO_SHIPPED, SHAC_SHIPPED, SAPO_SHIPPED, PPO_SHIPPED)
         ),
         protocols=SUITE_GPU,
+    ),
+    "quadruped_fix": Figure(
+        "One fix each for the two methods whose shipped entries never stand on WarpQuadruped-v0: RPO's entropy "
+        "temperature tuned (SAPO's rule, which stands), SHAC's window halved to 16 steps; beside the suite's runs",
+        envs={"WarpQuadruped-v0": (0,)},
+        # rpo, shac and sapo are the suite's runs of seed 0 (results/study/suite/<variant>/WarpQuadruped-v0, linked)
+        variants=(
+            RPO_ENT_AUTO,
+            RPO_SHIPPED,
+            SHAC_WINDOW_16,
+            SHAC_SHIPPED,
+            SAPO_SHIPPED,
+        ),
     ),
     "humanoid": Figure(
         "The Humanoid on the CPU: RPO against SHAC on WarpHumanoid-v0, one seed at 2^19 env steps (the budget that fits)",
