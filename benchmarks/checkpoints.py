@@ -1,78 +1,60 @@
-"""The unfinished study runs' checkpoints, carried from one session to the next on a git branch of their own.
+"""The unfinished study runs' checkpoints, carried from one session to the next in a folder of ``main``.
 
-A CPU session ends with runs half done. Their curves and logs are tracked on ``main``; their checkpoints (model and
-optimizer state, a few MB per robot run) are transient: the next session resumes from them and the session after
-needs other ones. Committed on ``main`` they would stay in its history forever, one copy per session. Here they live
-on the branch ``study-checkpoints`` instead, one commit without a parent, replaced at every save (the previous one
-becomes unreachable and git collects it)::
+A CPU session ends with runs half done. Their curves and logs are tracked; their checkpoints (model and optimizer
+state, a few MB per robot run) are transient: the next session resumes from them and the session after needs other
+ones. They live in :data:`STORE` (``benchmarks/results/checkpoints``), one archive per figure, and every save replaces
+the folder's contents, so the tree holds only the last session's and a figure whose runs all finished leaves nothing
+there. (They travelled on a branch of their own before, which kept them out of ``main``'s history, but a new session's
+checkout brings ``main`` alone: the branch did not reach the next session, and with it went 589,824 steps of a run.)
+Each session's archives stay in ``main``'s history, a few MB each::
 
-    python -m benchmarks.checkpoints save suite outliers     # at a session's end, after the runs are stopped
+    python -m benchmarks.checkpoints save suite outliers     # at a session's end, after the runs are stopped; commit
     python -m benchmarks.checkpoints restore                 # at the next one's start, before the runs go on
     python -m benchmarks.checkpoints list
 
 ``save`` packs each figure's unfinished runs (``benchmarks.gpu_suite.pack(..., models_only=True)``: their checkpoints
-and per-update logs) into ``<figure>.tgz`` and commits those archives; ``restore`` unpacks every archive of the branch
-into ``benchmarks/results/study``.
+and per-update logs) into ``<figure>.tgz`` (split by env, ``<figure>_<env>.tgz``, where one would exceed ``max_mb``);
+``restore`` unpacks every archive of the folder into ``benchmarks/results/study``.
 """
 
 from __future__ import annotations
 
 import argparse
-import subprocess
-import tempfile
 from pathlib import Path
 
 from benchmarks.gpu_suite import pack, unpack
 
 ROOT = Path(__file__).resolve().parents[1]
-BRANCH = "study-checkpoints"
+STORE = ROOT / "benchmarks" / "results" / "checkpoints"
 WORK = ROOT / "benchmarks" / "results" / "study"
 
 
-def _git(repo: Path, *args: str, stdin: bytes | None = None) -> str:
-    result = subprocess.run(["git", "-C", str(repo), *args], input=stdin, capture_output=True, check=True)
-    return result.stdout.decode().strip()
+def archives(store: Path = STORE) -> list[Path]:
+    """The archives in ``store`` (none when it does not exist)."""
+    return sorted(store.glob("*.tgz")) if store.is_dir() else []
 
 
-def save(figures: list[str], work: Path = WORK, repo: Path = ROOT, branch: str = BRANCH, max_mb: float = 64.0) -> dict:
-    """Pack the unfinished runs of ``figures`` under ``work`` and make them the one commit of ``branch``.
+def save(figures: list[str], work: Path = WORK, store: Path = STORE, max_mb: float = 64.0) -> dict[str, dict]:
+    """Replace the archives in ``store`` with those of the unfinished runs of ``figures`` under ``work``.
 
-    :return: per figure the pack's counts (:func:`benchmarks.gpu_suite.pack`), and the commit
+    :return: per figure the pack's counts (:func:`benchmarks.gpu_suite.pack`)
     """
-    entries, packed = [], {}
-    with tempfile.TemporaryDirectory() as folder:
-        for figure in figures:
-            archive = Path(folder) / f"{figure}.tgz"
-            packed[figure] = pack(work, figure, archive, max_mb, models_only=True)
-            # the archive, or the per-env parts pack() split it into (env ids start with "Warp")
-            for part in sorted([*Path(folder).glob(f"{figure}.tgz"), *Path(folder).glob(f"{figure}_Warp*.tgz")]):
-                blob = _git(repo, "hash-object", "-w", str(part))
-                entries.append(f"100644 blob {blob}\t{part.name}")
-    tree = _git(repo, "mktree", stdin=("\n".join(entries) + "\n").encode() if entries else b"")
-    message = f"Checkpoints of the unfinished runs of {', '.join(figures)}"
-    commit = _git(repo, "commit-tree", tree, "-m", message)
-    _git(repo, "update-ref", f"refs/heads/{branch}", commit)
-    return {"figures": packed, "commit": commit}
+    for old in archives(store):
+        old.unlink()
+    store.mkdir(parents=True, exist_ok=True)
+    packed = {}
+    for figure in figures:
+        packed[figure] = pack(work, figure, store / f"{figure}.tgz", max_mb, models_only=True)
+        if not packed[figure]["files"]:
+            (store / f"{figure}.tgz").unlink()  # every run of the figure finished: nothing to carry
+    if not archives(store):
+        store.rmdir()
+    return packed
 
 
-def archives(repo: Path = ROOT, branch: str = BRANCH) -> list[str]:
-    """The archives on ``branch`` (none when it does not exist)."""
-    exists = subprocess.run(["git", "-C", str(repo), "rev-parse", "--verify", "--quiet", branch], capture_output=True)
-    if exists.returncode != 0:
-        return []
-    return [name for name in _git(repo, "ls-tree", "--name-only", branch).splitlines() if name.endswith(".tgz")]
-
-
-def restore(work: Path = WORK, repo: Path = ROOT, branch: str = BRANCH) -> dict[str, int]:
-    """Unpack every archive of ``branch`` under ``work``; returns the files extracted per archive."""
-    extracted = {}
-    with tempfile.TemporaryDirectory() as folder:
-        for name in archives(repo, branch):
-            path = Path(folder) / name
-            path.write_bytes(subprocess.run(["git", "-C", str(repo), "show", f"{branch}:{name}"], capture_output=True,
-                                            check=True).stdout)  # fmt: skip
-            extracted[name] = unpack(path, work)
-    return extracted
+def restore(work: Path = WORK, store: Path = STORE) -> dict[str, int]:
+    """Unpack every archive of ``store`` under ``work``; returns the files extracted per archive."""
+    return {path.name: unpack(path, work) for path in archives(store)}
 
 
 def main() -> None:
@@ -80,20 +62,20 @@ def main() -> None:
     parser.add_argument("command", choices=("save", "restore", "list"))
     parser.add_argument("figures", nargs="*", help="the figures whose unfinished runs to save (save)")
     parser.add_argument("--work", type=Path, default=WORK, help="the study's results folder")
+    parser.add_argument("--store", type=Path, default=STORE, help="the archives' folder")
     args = parser.parse_args()
     if args.command == "save":
         if not args.figures:
             parser.error("save needs the figures")
-        result = save(args.figures, args.work)
-        for figure, counts in result["figures"].items():
+        for figure, counts in save(args.figures, args.work, args.store).items():
             print(f"{figure}: {counts['files']} files, {counts['packed_mb']:.1f} MB packed")
-        print(f"{BRANCH} -> {result['commit'][:10]}")
+        print(f"{args.store}: {', '.join(path.name for path in archives(args.store)) or 'empty'}; commit it")
     elif args.command == "restore":
-        for name, count in restore(args.work).items():
+        for name, count in restore(args.work, args.store).items():
             print(f"{name}: {count} files unpacked into {args.work}")
     else:
-        for name in archives():
-            print(name)
+        for path in archives(args.store):
+            print(f"{path.name}  {path.stat().st_size / 1e6:.1f} MB")
 
 
 if __name__ == "__main__":
