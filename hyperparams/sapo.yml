@@ -59,9 +59,9 @@ WarpHopper-v0:
   n_critic_minibatches: 4
   policy_kwargs: "dict(net_arch=[400, 200, 100], log_std_init=-1.0)"
 
-# WarpAnt-v0: 5168 +- 0 after 1049k steps (one seed so far, no spread yet): the final return (mean of the last 3
-# evaluations of 16 deterministic 1000-step episodes) of seed 0, python -m benchmarks.study suite on the 2-core CPU,
-# 64 envs; RPO's entry reached 4900 and SHAC's 3621 on the same seed.
+# WarpAnt-v0: 5972 +- 805 after 1049k steps: mean +- std over seeds 0-1 (of 3 so far: 5168 / 6777) of the final
+# return (mean of the last 3 evaluations of 16 deterministic 1000-step episodes), python -m benchmarks.study suite on
+# the 2-core CPU, 64 envs; RPO's entry reached 4207 +- 694 and SHAC's 4113 +- 492 on the same seeds.
 WarpAnt-v0:
   n_envs: 64
   n_timesteps: !!float 4.096e6
@@ -103,7 +103,9 @@ WarpHumanoid-v0:
   n_critic_minibatches: 4
   policy_kwargs: "dict(net_arch=[400, 200, 100], log_std_init=-1.0)"
 
-# WarpQuadruped-v0: not measured yet (GPU budget).
+# WarpQuadruped-v0: 6132 +- 0 after 1049k steps (one seed so far, no spread yet): the final return of seed 0 (python -m
+# benchmarks.study suite, 2-core CPU, 128 envs): whole 1000-step episodes in 11 of its 16 evaluations after the first,
+# past 3000 from 589,824 steps on; the entries of RPO (546) and SHAC (150) never learn to stand there (docs/results.md).
 WarpQuadruped-v0:
   n_envs: 128
   n_timesteps: !!float 8.192e6
