@@ -144,7 +144,8 @@ WarpHumanoid-v0:
 
 # WarpQuadruped-v0: 546 +- 0 after 1049k steps (one seed so far, no spread yet): the final return of seed 0 (python -m
 # benchmarks.study suite, 2-core CPU, 128 envs): it does not learn to stand (episodes of ~195 steps at the end), nor
-# does SHAC's entry (150), where SAPO's passes 3000 (docs/results.md). 8.192e6 steps as the SHAC paper's 2000 iterations.
+# does SHAC's entry (150), where SAPO's passes 3000 (docs/results.md). With ent_coef auto_0.2 (the quadruped_fix figure,
+# seed 0) it stands and does not walk (932). 8.192e6 steps as the SHAC paper's 2000 iterations.
 WarpQuadruped-v0:
   n_envs: 128
   n_timesteps: !!float 8.192e6

@@ -112,7 +112,8 @@ WarpHumanoid-v0:
 
 # WarpQuadruped-v0: 150 +- 0 after 1049k steps (one seed so far, no spread yet): the final return of seed 0 (python -m
 # benchmarks.study suite, 2-core CPU, 128 envs): it does not learn to stand (episodes of ~84 steps), nor does RPO's
-# entry (546), where SAPO's passes 3000 (docs/results.md). 8.192e6 steps as the SHAC paper's 2000 iterations.
+# entry (546), where SAPO's passes 3000 (docs/results.md). With n_steps 16 (the quadruped_fix figure, seed 0) it ends at
+# 6671, the best run there; not the entry yet (one seed). 8.192e6 steps as the SHAC paper's 2000 iterations.
 WarpQuadruped-v0:
   n_envs: 128
   n_timesteps: !!float 8.192e6
