@@ -169,6 +169,11 @@ RPO_ENT_AUTO = Variant(
     "rpo_ent_auto", "rpo", {"ent_coef": "auto_0.2"}, "entropy temperature tuned from 0.2 towards -0.5 x action dim"
 )
 SHAC_WINDOW_16 = Variant("shac_window16", "shac", {"n_steps": 16}, "16-step windows instead of 32")
+#: the other method's fix for RPO (SHAC's worked, RPO's did not: each gradient method gets both), alone and with its own
+RPO_WINDOW_16 = Variant("rpo_window16", "rpo", {"n_steps": 16}, "16-step windows instead of 32")
+RPO_WINDOW_16_ENT_AUTO = Variant(
+    "rpo_window16_ent_auto", "rpo", {"n_steps": 16, "ent_coef": "auto_0.2"}, "16-step windows and the tuned temperature"
+)
 FIGURES: dict[str, Figure] = {
     "classic": Figure(
         "RPO against SHAC, SAPO and PPO on the classic envs, every method with its shipped YAML entry",
@@ -222,13 +227,15 @@ FIGURES: dict[str, Figure] = {
         protocols=SUITE_GPU,
     ),
     "quadruped_fix": Figure(
-        "One fix each for the two methods whose shipped entries never stand on WarpQuadruped-v0: RPO's entropy "
-        "temperature tuned (SAPO's rule, which stands), SHAC's window halved to 16 steps; beside the suite's runs",
+        "Fixes for the two methods whose shipped entries never stand on WarpQuadruped-v0: RPO's entropy temperature "
+        "tuned (SAPO's rule, which stands), the window halved to 16 steps (SHAC's, then RPO's); beside the suite's runs",
         envs={"WarpQuadruped-v0": (0,)},
         # rpo, shac and sapo are the suite's runs of seed 0 (results/study/suite/<variant>/WarpQuadruped-v0, linked)
         variants=(
             RPO_ENT_AUTO,
             RPO_SHIPPED,
+            RPO_WINDOW_16,
+            RPO_WINDOW_16_ENT_AUTO,
             SHAC_WINDOW_16,
             SHAC_SHIPPED,
             SAPO_SHIPPED,
