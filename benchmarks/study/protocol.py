@@ -161,7 +161,7 @@ SHAC_SHIPPED = Variant("shac", "shac", description="hyperparams/shac.yml as ship
 SAPO_SHIPPED = Variant("sapo", "sapo", description="hyperparams/sapo.yml as shipped")
 PPO_SHIPPED = Variant("ppo", "ppo", description="hyperparams/ppo.yml as shipped (SB3's PPO)")
 GIPPO_SHIPPED = Variant("gippo", "gippo", description="hyperparams/gippo.yml as shipped (GI-PPO)")
-#: the quadruped's fixes, one per method that failed there with its shipped entry (the same budget of tuning for each).
+#: the quadruped's fixes for the methods that failed there with their shipped entries, chosen one per method first.
 #: RPO: the temperature tuned towards -0.5 x action dim from 0.2, SAPO's rule and SAPO's start, the one method that
 #: stands there (and the best of the Hopper and CartPole entropy ablations). SHAC has no entropy term (SHAC with one is
 #: SAPO); its fix is AHAC's remedy for SHAC on the Anymal, a shorter window through the contacts.
