@@ -49,3 +49,15 @@ def test_a_save_replaces_the_last_one_and_leaves_no_folder_when_every_run_finish
     save(["fig"], work, store)  # the run finished since: its old checkpoint must not come back
     assert archives(store) == [] and not store.exists()
     assert restore(work, store) == {}
+
+
+def test_a_save_leaves_no_archive_of_an_earlier_save_of_other_figures(tmp_path):
+    store, work = tmp_path / "checkpoints", tmp_path / "study"
+    going = _run(work, "fig", "rpo_seed0", finished=False)
+    _run(work, "other", "rpo_seed0", finished=False)
+    save(["fig", "other"], work, store)
+    _empty(work / "other")
+    save(["fig"], work, store)  # the folder holds this save's archives alone
+    assert [path.name for path in archives(store)] == ["fig.tgz"]
+    _empty(work)
+    assert restore(work, store) == {"fig.tgz": 2} and (going / "model.zip").is_file()
