@@ -4,6 +4,10 @@ beside its folder) under ``benchmarks/results/`` into one archive.
     python -m benchmarks.pack_progress                 # pack, then delete the loose files it packed
     python -m benchmarks.pack_progress --keep          # pack, keep the loose files
     python -m benchmarks.pack_progress --archive-only  # rewrite the archive alone (its columns), no loose file read
+    python -m benchmarks.pack_progress --move study/suite/rpo/WarpAnt-v0 study/other/rpo/WarpAnt-v0  # move a folder
+
+A run's packed logs are found by the run's path (``common.progress_texts``), so a folder of runs that moves (a variant
+renamed, runs that become another figure's) moves with ``--move``: the folder on disk and its packed logs together.
 
 The logs were most of the results' bytes (8.2 MB of 15 MB before they were packed). The archive keeps the columns its
 readers use (:data:`common.PACKED_COLUMNS`), every row and every value as SB3 wrote it, which xz packs into a quarter
@@ -96,13 +100,43 @@ def write_archive(texts: dict[str, str], archive: Path) -> None:
     os.replace(partial, archive)
 
 
+def move(old: str, new: str) -> int:
+    """Move the folder ``old`` under ``results/`` (if there) to ``new``, and its packed logs with it.
+
+    :param old: the folder's path under ``results/``, e.g. ``study/suite/rpo/WarpAnt-v0``
+    :param new: where it goes, a path that neither the disk nor the archive holds yet
+    :return: how many packed logs moved
+    """
+    old, new = old.strip("/"), new.strip("/")
+    packed = packed_progress()
+    inside = {name for name in packed if name.startswith(old + "/")}
+    source, target = RESULTS / old, RESULTS / new
+    if not inside and not source.exists():
+        raise SystemExit(f"--move: nothing at {old}, on disk or in {PROGRESS_ARCHIVE.name}")
+    if target.exists() or target.is_symlink() or any(name.startswith(new + "/") for name in packed):
+        raise SystemExit(f"--move: {new} is taken, on disk or in {PROGRESS_ARCHIVE.name}")
+    if source.exists():
+        target.parent.mkdir(parents=True, exist_ok=True)
+        source.rename(target)
+    if inside:
+        moved = {(new + name[len(old) :] if name in inside else name): text for name, text in packed.items()}
+        write_archive(moved, PROGRESS_ARCHIVE)
+        packed.clear()
+        packed.update(moved)
+    return len(inside)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(
         prog="python -m benchmarks.pack_progress", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--keep", action="store_true", help="keep the loose files")
     parser.add_argument("--archive-only", action="store_true", help="rewrite the archive alone, reading no loose file")
+    parser.add_argument("--move", nargs=2, metavar=("OLD", "NEW"), help="move a folder under results/ and its packed logs")
     args = parser.parse_args()
+    if args.move:
+        print(f"{args.move[0]} -> {args.move[1]}: {move(*args.move)} packed logs moved")
+        return
     logs = [] if args.archive_only else loose_logs(RESULTS)
     run_logs = [] if args.archive_only else loose_run_logs(RESULTS)
     packed = packed_progress()

@@ -142,15 +142,17 @@ WarpHumanoid-v0:
   clip_range_high: 0.2
   policy_kwargs: "dict(net_arch=[400, 200, 100], log_std_init=-1.0)"
 
-# WarpQuadruped-v0: 546 +- 0 after 1049k steps (one seed so far, no spread yet): the final return of seed 0 (python -m
-# benchmarks.study suite, 2-core CPU, 128 envs): it does not learn to stand (episodes of ~195 steps at the end), nor
-# does SHAC's entry (150), where SAPO's passes 3000 (docs/results.md). With ent_coef auto_0.2 (the quadruped_fix figure,
-# seed 0) it stands and does not walk (932). 8.192e6 steps as the SHAC paper's 2000 iterations.
+# WarpQuadruped-v0: 8163 +- 0 after 1049k steps (one seed so far, no spread yet): the final return of seed 0 (python -m
+# benchmarks.study suite, 2-core CPU, 128 envs), past 3000 from 851,968 steps on, whole 1000-step episodes at the end.
+# 16-step windows and the entropy temperature tuned from 0.2, the best of three fixes (the quadruped_fix figure): with
+# 32-step windows and the fixed temperature it never stood (546); the window alone ended at 5347 (past 3000 sooner, from
+# 458,752), the temperature alone at 932 (docs/results.md). 8.192e6 steps as the SHAC paper's 2000 iterations of 32.
 WarpQuadruped-v0:
   n_envs: 128
   n_timesteps: !!float 8.192e6
   policy: 'MlpPolicy'
-  n_steps: 32
+  n_steps: 16
+  ent_coef: auto_0.2
   gamma: 0.99
   gae_lambda: 0.95
   learning_rate: lin_2e-3

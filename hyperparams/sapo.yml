@@ -105,7 +105,8 @@ WarpHumanoid-v0:
 
 # WarpQuadruped-v0: 6132 +- 0 after 1049k steps (one seed so far, no spread yet): the final return of seed 0 (python -m
 # benchmarks.study suite, 2-core CPU, 128 envs): whole 1000-step episodes in 11 of its 16 evaluations after the first,
-# past 3000 from 589,824 steps on; the entries of RPO (546) and SHAC (150) never learn to stand there (docs/results.md).
+# past 3000 from 589,824 steps on. With 32-step windows, as here, RPO and SHAC never stood (546, 150); their entries
+# have 16 now (8163 and 6671, docs/results.md).
 WarpQuadruped-v0:
   n_envs: 128
   n_timesteps: !!float 8.192e6

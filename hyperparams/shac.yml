@@ -110,15 +110,15 @@ WarpHumanoid-v0:
   n_critic_minibatches: 4
   policy_kwargs: "dict(net_arch=[400, 200, 100], log_std_init=-1.0)"
 
-# WarpQuadruped-v0: 150 +- 0 after 1049k steps (one seed so far, no spread yet): the final return of seed 0 (python -m
-# benchmarks.study suite, 2-core CPU, 128 envs): it does not learn to stand (episodes of ~84 steps), nor does RPO's
-# entry (546), where SAPO's passes 3000 (docs/results.md). With n_steps 16 (the quadruped_fix figure, seed 0) it ends at
-# 6671, the best run there; not the entry yet (one seed). 8.192e6 steps as the SHAC paper's 2000 iterations.
+# WarpQuadruped-v0: 6671 +- 0 after 1049k steps (one seed so far, no spread yet): the final return of seed 0 (python -m
+# benchmarks.study suite, 2-core CPU, 128 envs), past 3000 from 917,504 steps on. 16-step windows, AHAC's remedy (the
+# quadruped_fix figure): with 32 it never stood (150, docs/results.md). 8.192e6 steps as the SHAC paper's 2000
+# iterations of 32.
 WarpQuadruped-v0:
   n_envs: 128
   n_timesteps: !!float 8.192e6
   policy: 'MlpPolicy'
-  n_steps: 32
+  n_steps: 16
   gamma: 0.99
   gae_lambda: 0.95
   learning_rate: lin_2e-3

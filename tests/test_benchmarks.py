@@ -15,7 +15,7 @@ if str(ROOT) not in sys.path:  # a bare ``pytest`` puts ``tests/`` on ``sys.path
     sys.path.insert(0, str(ROOT))
 
 from benchmarks.common import save_figure, small_png  # noqa: E402
-from benchmarks.study.files import STUDY  # noqa: E402
+from benchmarks.study.files import STUDY, read_curve  # noqa: E402
 from benchmarks.study.protocol import FIGURES, grid_problems, protocol, unavailable  # noqa: E402
 from benchmarks.study.run import Job  # noqa: E402
 from benchmarks.study.runs import Run  # noqa: E402
@@ -43,6 +43,40 @@ def test_every_run_of_a_figure_can_start_and_stays_on_its_grid(name: str) -> Non
             why = unavailable(variant, env_id)
             found = [why] if why else grid_problems(variant, env_id, proto)
             problems += [f"{variant.name} on {env_id}: {problem}" for problem in found]
+    assert problems == []
+
+
+@pytest.mark.parametrize("name", sorted(FIGURES))
+def test_every_stored_run_of_a_figure_trained_with_the_settings_its_variant_gives_today(name: str) -> None:
+    # a YAML entry changed after its runs, or a run folder moved under another variant, would put runs of other settings
+    # into a figure without a sign; each run's curve.json records the settings it trained with (their repr)
+    import inspect
+
+    from stable_baselines3 import PPO
+
+    from sb3_rpo import GIPPO, RPO, SAPO, SHAC
+    from sb3_rpo.hyperparams import NOT_CONSTRUCTOR_KEYWORDS, shipped_entry
+
+    classes = {"rpo": RPO, "shac": SHAC, "sapo": SAPO, "gippo": GIPPO, "ppo": PPO}
+    figure = FIGURES[name]
+    problems = []
+    for variant in figure.variants:
+        defaults = {key: repr(p.default) for key, p in inspect.signature(classes[variant.algo].__init__).parameters.items()}
+        for env_id, seeds in figure.envs.items():
+            entry = shipped_entry(variant.algo, env_id, variant.overrides)
+            # an entry leaving a key out trains with the constructor's default, which is what an older run recorded
+            given = {key: repr(value) for key, value in entry.items() if key not in NOT_CONSTRUCTOR_KEYWORDS}
+            expected = {**defaults, **given}
+            for seed in seeds:
+                saved = read_curve(STUDY / name / variant.name / env_id / f"{variant.algo}_seed{seed}")
+                if saved is None:
+                    continue
+                recorded = {**defaults, **saved["settings"]}
+                differ = sorted(key for key in expected.keys() | recorded.keys() if expected.get(key) != recorded.get(key))
+                where = f"{variant.name}/{env_id}/seed {seed}"
+                problems += [f"{where}: {key} {recorded.get(key)} != {expected.get(key)}" for key in differ]
+                if saved["n_envs"] != entry["n_envs"]:
+                    problems.append(f"{where}: n_envs {saved['n_envs']} != {entry['n_envs']}")
     assert problems == []
 
 

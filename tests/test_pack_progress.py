@@ -117,3 +117,24 @@ def test_finished_runs_logs_are_packed_whole_and_their_errors_still_read(modules
     pack_progress.main()
     monkeypatch.setattr(common, "_packed", None)
     assert log_error(done.with_name("rpo_seed0.log")) == "OutlierTrainingError: every env"
+
+
+def test_move_takes_a_folder_and_its_packed_logs_and_refuses_a_taken_place(modules, monkeypatch) -> None:
+    common, pack_progress, results = modules
+    packed_run = _run(results, "a", True, {"progress.csv": FULL})
+    monkeypatch.setattr(sys, "argv", ["pack_progress.py"])
+    pack_progress.main()
+    monkeypatch.setattr(common, "_packed", None)
+    other = "study/fig/b/WarpHopper-v0/rpo_seed0/progress.csv"  # outside the moved folder: stays where it is
+    pack_progress.write_archive({**common.packed_progress(), other: KEPT}, results / "progress.tar.xz")
+    monkeypatch.setattr(common, "_packed", None)
+    assert pack_progress.move("study/fig/a/WarpHopper-v0", "study/fig2/c/WarpHopper-v0") == 1
+    moved = results / "study" / "fig2" / "c" / "WarpHopper-v0" / "rpo_seed0"
+    assert not packed_run.exists() and (moved / "curve.json").is_file()
+    assert common.progress_texts(moved) == [KEPT]
+    monkeypatch.setattr(common, "_packed", None)  # read from the archive on disk, not the cache move updated
+    assert common.packed_progress() == {"study/fig2/c/WarpHopper-v0/rpo_seed0/progress.csv": KEPT, other: KEPT}
+    with pytest.raises(SystemExit, match="is taken"):
+        pack_progress.move("study/fig2/c/WarpHopper-v0", "study/fig/b/WarpHopper-v0")
+    with pytest.raises(SystemExit, match="nothing at"):
+        pack_progress.move("study/fig/a/WarpHopper-v0", "study/fig3/a/WarpHopper-v0")

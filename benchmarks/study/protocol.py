@@ -161,19 +161,22 @@ SHAC_SHIPPED = Variant("shac", "shac", description="hyperparams/shac.yml as ship
 SAPO_SHIPPED = Variant("sapo", "sapo", description="hyperparams/sapo.yml as shipped")
 PPO_SHIPPED = Variant("ppo", "ppo", description="hyperparams/ppo.yml as shipped (SB3's PPO)")
 GIPPO_SHIPPED = Variant("gippo", "gippo", description="hyperparams/gippo.yml as shipped (GI-PPO)")
-#: the quadruped's fixes for the methods that failed there with their shipped entries, chosen one per method first.
-#: RPO: the temperature tuned towards -0.5 x action dim from 0.2, SAPO's rule and SAPO's start, the one method that
-#: stands there (and the best of the Hopper and CartPole entropy ablations). SHAC has no entropy term (SHAC with one is
-#: SAPO); its fix is AHAC's remedy for SHAC on the Anymal, a shorter window through the contacts.
+#: the quadruped's fixes for the methods that failed there with their entries of 32-step windows, chosen one per method
+#: first. RPO: the temperature tuned towards -0.5 x action dim from 0.2, SAPO's rule and SAPO's start, the one method
+#: that stood there (and the best of the Hopper and CartPole entropy ablations). SHAC has no entropy term (SHAC with one
+#: is SAPO); its fix is AHAC's remedy for SHAC on the Anymal, a shorter window through the contacts. SHAC's worked and
+#: RPO's did not, so RPO got SHAC's too, alone and with its own: the window worked for both, and both entries now have
+#: 16-step windows there, RPO's with the tuned temperature too (the best of its three; the entries' runs are the suite's).
+#: The variants name the window and the temperature they ran with (1e-3: RPO's default, fixed).
+RPO_WINDOW_32 = Variant("rpo_window32", "rpo", {"n_steps": 32, "ent_coef": 1e-3}, "32-step windows (the entry before)")
+RPO_WINDOW_16 = Variant("rpo_window16", "rpo", {"n_steps": 16, "ent_coef": 1e-3}, "16-step windows, the fixed temperature")
 RPO_ENT_AUTO = Variant(
-    "rpo_ent_auto", "rpo", {"ent_coef": "auto_0.2"}, "entropy temperature tuned from 0.2 towards -0.5 x action dim"
+    "rpo_ent_auto",
+    "rpo",
+    {"n_steps": 32, "ent_coef": "auto_0.2"},
+    "32-step windows, the entropy temperature tuned from 0.2 towards -0.5 x action dim",
 )
-SHAC_WINDOW_16 = Variant("shac_window16", "shac", {"n_steps": 16}, "16-step windows instead of 32")
-#: the other method's fix for RPO (SHAC's worked, RPO's did not: each gradient method gets both), alone and with its own
-RPO_WINDOW_16 = Variant("rpo_window16", "rpo", {"n_steps": 16}, "16-step windows instead of 32")
-RPO_WINDOW_16_ENT_AUTO = Variant(
-    "rpo_window16_ent_auto", "rpo", {"n_steps": 16, "ent_coef": "auto_0.2"}, "16-step windows and the tuned temperature"
-)
+SHAC_WINDOW_32 = Variant("shac_window32", "shac", {"n_steps": 32}, "32-step windows (the entry before the fix)")
 FIGURES: dict[str, Figure] = {
     "classic": Figure(
         "RPO against SHAC, SAPO and PPO on the classic envs, every method with its shipped YAML entry",
@@ -227,17 +230,18 @@ FIGURES: dict[str, Figure] = {
         protocols=SUITE_GPU,
     ),
     "quadruped_fix": Figure(
-        "Fixes for the two methods whose shipped entries never stand on WarpQuadruped-v0: RPO's entropy temperature "
-        "tuned (SAPO's rule, which stands), the window halved to 16 steps (SHAC's, then RPO's); beside the suite's runs",
+        "The quadruped's entries settled: RPO and SHAC never stood on WarpQuadruped-v0 with 32-step windows; RPO's "
+        "temperature tuned (SAPO's rule), the window halved to 16 steps (SHAC's, then RPO's) and both (RPO's entry now)",
         envs={"WarpQuadruped-v0": (0,)},
-        # rpo, shac and sapo are the suite's runs of seed 0 (results/study/suite/<variant>/WarpQuadruped-v0, linked)
+        # rpo, shac and sapo are the suite's runs of seed 0 (results/study/suite/<variant>/WarpQuadruped-v0, linked):
+        # since the fix, the entries there are 16-step windows for SHAC, and those with the tuned temperature for RPO
         variants=(
-            RPO_ENT_AUTO,
             RPO_SHIPPED,
             RPO_WINDOW_16,
-            RPO_WINDOW_16_ENT_AUTO,
-            SHAC_WINDOW_16,
+            RPO_ENT_AUTO,
+            RPO_WINDOW_32,
             SHAC_SHIPPED,
+            SHAC_WINDOW_32,
             SAPO_SHIPPED,
         ),
     ),
