@@ -81,7 +81,7 @@ WarpHopper-v0:
   max_grad_norm: 0.7
   policy_kwargs: "dict(log_std_init=-2, ortho_init=False, activation_fn=nn.ReLU, net_arch=dict(pi=[256, 256], vf=[256, 256]))"
 
-# WarpAnt-v0: 1280 +- 22 after 1049k steps: mean +- std over seeds 0-1 (of 3 so far: 1258 / 1302) of the final return
+# WarpAnt-v0: 1220 +- 87 after 1049k steps: mean +- std over seeds 0-2 (1258 / 1302 / 1100) of the final return
 # (mean of the last 3 evaluations of 16 deterministic 1000-step episodes), python -m benchmarks.study suite on the 2-core CPU
 # (the suite gives PPO the same env steps as the gradient methods); 4.096e6 steps the budget of RPO and SHAC.
 WarpAnt-v0:
@@ -134,7 +134,9 @@ WarpHumanoid-v0:
   max_grad_norm: 1.0
   policy_kwargs: "dict(net_arch=[400, 200, 100], log_std_init=-1.0)"
 
-# WarpQuadruped-v0: not measured yet (GPU budget); 8.192e6 steps the budget of RPO and SHAC.
+# WarpQuadruped-v0: 1228 +- 0 after 1049k steps (one seed so far, no spread yet): the final return of seed 0 (python -m
+# benchmarks.study suite, 2-core CPU): it stands (1000-step episodes) and never walks, below the untrained policy's 1330
+# (near-zero actions, which stand); 8.192e6 steps the budget of RPO and SHAC.
 WarpQuadruped-v0:
   n_envs: 2048
   n_timesteps: !!float 8.192e6

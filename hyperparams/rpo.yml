@@ -79,9 +79,9 @@ WarpHopper-v0:
   clip_range_high: 0.2
   policy_kwargs: "dict(net_arch=[400, 200, 100], log_std_init=-1.0)"
 
-# WarpAnt-v0: 4207 +- 694 after 1049k steps: mean +- std over seeds 0-1 (of 3 so far: 4900 / 3513) of the final return
+# WarpAnt-v0: 4182 +- 567 after 1049k steps: mean +- std over seeds 0-2 (4900 / 3513 / 4133) of the final return
 # (mean of the last 3 evaluations of 16 deterministic 1000-step episodes), python -m benchmarks.study suite on the
-# 2-core CPU, 64 envs; SHAC's entry reached 4113 +- 492 (3621 / 4604) on the same seeds. Budget of the SHAC paper.
+# 2-core CPU, 64 envs; SHAC's entry reached 3624 +- 799 (3621 / 4604 / 2646) on the same seeds. Budget of the SHAC paper.
 # Rates and dR/du normalisation as for WarpHopper-v0 (the paper's actor rate, SHAC's critic, both decaying linearly).
 WarpAnt-v0:
   n_envs: 64

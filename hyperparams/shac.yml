@@ -62,9 +62,9 @@ WarpHopper-v0:
   n_critic_minibatches: 4
   policy_kwargs: "dict(net_arch=[400, 200, 100], log_std_init=-1.0)"
 
-# WarpAnt-v0: 4113 +- 492 after 1049k steps: mean +- std over seeds 0-1 (of 3 so far: 3621 / 4604) of the final return
+# WarpAnt-v0: 3624 +- 799 after 1049k steps: mean +- std over seeds 0-2 (3621 / 4604 / 2646) of the final return
 # (mean of the last 3 evaluations of 16 deterministic 1000-step episodes), python -m benchmarks.study suite on the
-# 2-core CPU, 64 envs; RPO's entry reached 4207 +- 694 (4900 / 3513) on the same seeds. Budget of the SHAC paper.
+# 2-core CPU, 64 envs; RPO's entry reached 4182 +- 567 (4900 / 3513 / 4133) on the same seeds. Budget of the SHAC paper.
 # Rates as for WarpHopper-v0 (SHAC's, both decaying linearly).
 WarpAnt-v0:
   n_envs: 64

@@ -41,7 +41,7 @@ ZOO_KEYS = {"n_envs", "n_timesteps", "policy", "normalize", "env_kwargs", "env_w
 TRAINED_ROBOTS = {
     "WarpHopper-v0": {"rpo", "shac", "sapo", "ppo", "gippo"},
     "WarpAnt-v0": {"rpo", "shac", "sapo", "ppo"},
-    "WarpQuadruped-v0": {"rpo", "shac", "sapo"},
+    "WarpQuadruped-v0": {"rpo", "shac", "sapo", "ppo"},
 }
 #: rl-zoo3's usual arguments for short runs: one torch thread (much faster on a few shared cores), fixed seed
 QUICK = ["--num-threads", "1", "--seed", "0", "--verbose", "0"]
