@@ -52,16 +52,13 @@ def test_every_stored_run_of_a_figure_trained_with_the_settings_its_variant_give
     # into a figure without a sign; each run's curve.json records the settings it trained with (their repr)
     import inspect
 
-    from stable_baselines3 import PPO
-
-    from sb3_rpo import GIPPO, RPO, SAPO, SHAC
+    from benchmarks.locomotion_learning import ALGOS  # the classes the study's runs train
     from sb3_rpo.hyperparams import NOT_CONSTRUCTOR_KEYWORDS, shipped_entry
 
-    classes = {"rpo": RPO, "shac": SHAC, "sapo": SAPO, "gippo": GIPPO, "ppo": PPO}
     figure = FIGURES[name]
     problems = []
     for variant in figure.variants:
-        defaults = {key: repr(p.default) for key, p in inspect.signature(classes[variant.algo].__init__).parameters.items()}
+        defaults = {key: repr(p.default) for key, p in inspect.signature(ALGOS[variant.algo].__init__).parameters.items()}
         for env_id, seeds in figure.envs.items():
             entry = shipped_entry(variant.algo, env_id, variant.overrides)
             # an entry leaving a key out trains with the constructor's default, which is what an older run recorded
