@@ -12,10 +12,10 @@ between two checkpoints resumes from the last one) and packs the state into one 
 ``benchmarks/run_gpu_suite.sh`` wraps it for a lease (kernel cache, the GPU tests first, the output folder). SIGINT or
 SIGTERM to this script stops the runs and packs their state the same way as the time limit does. Finished runs' model
 files are left out of the archive unless ``--keep-finished-models`` (their curves are all a report reads); an archive
-over ``--max-mb`` is split into one per env (a lent machine returns files of at most 16 MiB), and ``--state-in``
-unpacks the split ones beside it too. ``--pack-only --models-only``
-packs the unfinished runs' checkpoints alone, for a checkout that tracks the rest: ``benchmarks.checkpoints`` carries a
-CPU session's unfinished runs to the next session that way.
+over ``--max-mb`` is split into several, each run whole in one (a lent machine returns files of at most 16 MiB), and
+``--state-in`` unpacks the split ones beside it too. ``--pack-only --models-only`` packs the unfinished runs'
+checkpoints alone, for a checkout that tracks the rest: ``benchmarks.checkpoints`` carries a CPU session's unfinished
+runs to the next session that way.
 """
 
 from __future__ import annotations
@@ -82,11 +82,13 @@ def pack(
     work: Path, figure: str, archive: Path, max_mb: float, keep_finished_models: bool = False, models_only: bool = False
 ) -> dict[str, float]:
     """Pack ``work/<figure>``'s state (:func:`state_files`) into ``archive``, paths relative to ``work``; where the
-    whole would exceed ``max_mb``, into one archive per env instead (``<archive stem>_<env id>.tgz`` beside it, the
-    figure's own files in the first), each within ``max_mb``: a lent machine returns files of at most 16 MiB.
+    whole would exceed ``max_mb``, into numbered archives instead (``<archive stem>_<n>.tgz`` beside it), each within
+    ``max_mb``: a lent machine returns files of at most 16 MiB. A run's files stay together; runs are placed largest
+    first, each into the first archive with room (an env's runs alone can exceed the limit: four checkpoints of 4096
+    envs' quadruped runs do).
 
     :return: file and archive counts, megabytes before and after compression
-    :raises ValueError: if an env's archive alone is larger than ``max_mb`` (its largest files are named)
+    :raises ValueError: if one run's files alone are larger than ``max_mb`` (its largest files are named)
     """
     files = state_files(work / figure, keep_finished_models, models_only)
     archive.parent.mkdir(parents=True, exist_ok=True)
@@ -96,20 +98,30 @@ def pack(
     archives = [archive]
     if size > max_mb:
         archive.unlink()
-        groups: dict[str, list[Path]] = {}
+        runs: dict[tuple[str, ...], list[Path]] = {}
         for path in files:
-            parts = path.relative_to(work / figure).parts  # variant / env / run / file, or a file of the figure
-            groups.setdefault(parts[1] if len(parts) > 2 else "", []).append(path)
-        own = groups.pop("", [])
-        archives = []
-        for index, (env_id, group) in enumerate(sorted(groups.items())):
-            part = archive.with_name(f"{archive.stem}_{env_id}.tgz")
-            if _write_archive(group + (own if index == 0 else []), work, part) > max_mb:
+            # variant / env / run / file, variant / env / run.log, or a file of the figure's own
+            parts = path.relative_to(work / figure).parts
+            key = (*parts[:2], parts[2].removesuffix(".log")) if len(parts) > 2 else ()
+            runs.setdefault(key, []).append(path)
+        megabytes = {key: sum(p.stat().st_size for p in group) / 2**20 for key, group in runs.items()}
+        for key, group in runs.items():
+            if megabytes[key] > max_mb:
                 largest = sorted(group, key=lambda p: p.stat().st_size, reverse=True)[:5]
-                part.unlink()
                 shown = ", ".join(f"{p.relative_to(work)} ({p.stat().st_size / 2**20:.1f} MB)" for p in largest)
-                raise ValueError(f"the state of {figure} on {env_id} packs into more than --max-mb {max_mb}; largest: {shown}")
-            archives.append(part)
+                raise ValueError(f"one run of {figure} has more than --max-mb {max_mb} of state: {shown}")
+        # sizes before compression bound those after: checkpoints hardly compress, logs shrink
+        bins: list[tuple[float, list[Path]]] = []
+        for key in sorted(runs, key=lambda k: (-megabytes[k], k)):
+            place = next((i for i, (used, _) in enumerate(bins) if used + megabytes[key] <= max_mb), None)
+            if place is None:
+                bins.append((0.0, []))
+                place = len(bins) - 1
+            used, group = bins[place]
+            bins[place] = (used + megabytes[key], group + runs[key])
+        archives = [archive.with_name(f"{archive.stem}_{index}.tgz") for index in range(1, len(bins) + 1)]
+        for part, (_, group) in zip(archives, bins, strict=True):
+            _write_archive(group, work, part)
         size = sum(part.stat().st_size for part in archives) / 2**20
     raw = sum(p.stat().st_size for p in files) / 2**20
     return {"files": len(files), "archives": len(archives), "mb": raw, "packed_mb": size}
@@ -126,7 +138,7 @@ def _write_archive(files: list[Path], work: Path, archive: Path) -> float:
 
 
 def archives_of(state_in: Path) -> list[Path]:
-    """The archives a previous call wrote: ``state_in`` itself, and the per-env ones beside it (:func:`pack`)."""
+    """The archives a previous call wrote: ``state_in`` itself, and the numbered ones beside it (:func:`pack`)."""
     found = [state_in] if state_in.is_file() else []
     return found + sorted(state_in.parent.glob(f"{state_in.stem}_*.tgz"))
 
@@ -194,7 +206,7 @@ def main() -> None:
     parser.add_argument("--state-in", type=Path, default=None, help="the archive the previous call returned (if present)")
     parser.add_argument("--state-out", type=Path, required=True, help="the archive to write for the next call")
     parser.add_argument("--limit-s", type=float, default=0.0, help="seconds of training before the runs are stopped")
-    parser.add_argument("--max-mb", type=float, default=15.0, help="split archives larger than this by env")
+    parser.add_argument("--max-mb", type=float, default=15.0, help="split archives larger than this, keeping each run whole")
     parser.add_argument("--keep-finished-models", action="store_true", help="pack finished runs' model files too")
     parser.add_argument("--grace-s", type=float, default=GRACE_S, help="seconds stopped runs get before SIGKILL")
     parser.add_argument("--pack-only", action="store_true", help="train nothing: pack the state as it is")

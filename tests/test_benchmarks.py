@@ -16,8 +16,8 @@ if str(ROOT) not in sys.path:  # a bare ``pytest`` puts ``tests/`` on ``sys.path
 
 from benchmarks.common import save_figure, small_png  # noqa: E402
 from benchmarks.study.files import STUDY, read_curve  # noqa: E402
-from benchmarks.study.protocol import FIGURES, grid_problems, protocol, unavailable  # noqa: E402
-from benchmarks.study.run import Job  # noqa: E402
+from benchmarks.study.protocol import FIGURES, device_memory_gb, grid_problems, protocol, unavailable  # noqa: E402
+from benchmarks.study.run import Job, _to_start  # noqa: E402
 from benchmarks.study.runs import Run  # noqa: E402
 from benchmarks.study.tables import Selection, final_return_steps_table  # noqa: E402
 
@@ -29,6 +29,32 @@ def test_a_study_run_is_the_locomotion_module_run_from_the_root() -> None:
     assert job.command()[1:3] == ["-m", "benchmarks.locomotion_learning"]
     assert job.shown().startswith("python -m benchmarks.locomotion_learning --env WarpPendulum-v0 --algo rpo --seed 3 ")
     assert job.shown().endswith(" >> benchmarks/results/study/classic/rpo/WarpPendulum-v0/rpo_seed3.log 2>&1")
+
+
+def test_the_gpu_suite_starts_the_runs_that_fit_the_device_memory_in_the_figures_order() -> None:
+    # on an H100 twelve 4096-env runs at once ran out of memory (each Humanoid window ~30 GB, Ant's and the quadruped's
+    # ~9 GB): the Humanoid's RPO and SHAC go first, then whatever fits beside them
+    figure = FIGURES["suite_gpu"]
+    jobs = [Job(v, env, 0, protocol(figure.spec(env)), Path("unused")) for env in figure.envs for v in figure.variants]
+    memory = {id(job): device_memory_gb(job.variant, job.env_id) for job in jobs}
+    by_name = {(job.variant.name, job.env_id): job for job in jobs}
+    humanoid, ant = memory[id(by_name["rpo", "WarpHumanoid-v0"])], memory[id(by_name["rpo", "WarpAnt-v0"])]
+    assert 25 < humanoid < 40 and 8 < ant < 15 and memory[id(by_name["ppo", "WarpHumanoid-v0"])] < 5
+    started = _to_start(jobs, [], 12, memory, 67.7)  # 85% of an H100's 80 GB
+    names = [(job.variant.name, job.env_id) for job in started]
+    assert names[:2] == [("rpo", "WarpHumanoid-v0"), ("shac", "WarpHumanoid-v0")]
+    assert ("sapo", "WarpHumanoid-v0") not in names and ("rpo", "WarpAnt-v0") not in names
+    assert sum(memory[id(job)] for job in started) <= 67.7
+    # once the Humanoid's two finish, the next in order that fit; without a budget, the first twelve
+    rest = [job for job in jobs if job not in started]
+    after = _to_start(rest, [by_name["ppo", "WarpHumanoid-v0"]], 12, memory, 67.7)
+    assert after[0] is by_name["sapo", "WarpHumanoid-v0"] and sum(memory[id(j)] for j in after) + 2.5 <= 67.7
+    assert _to_start(jobs, [], 12, memory, None) == jobs[:12]
+    # a run larger than the whole budget starts alone rather than never
+    assert _to_start([by_name["rpo", "WarpHumanoid-v0"]], [], 12, memory, 10.0) == [by_name["rpo", "WarpHumanoid-v0"]]
+    ppo_ant = by_name["ppo", "WarpAnt-v0"]
+    beside = _to_start([job for job in jobs if job is not ppo_ant], [ppo_ant], 12, memory, 10.0)
+    assert [(job.variant.name, job.env_id) for job in beside] == [("ppo", "WarpHumanoid-v0"), ("ppo", "WarpQuadruped-v0")]
 
 
 @pytest.mark.parametrize("name", sorted(FIGURES))

@@ -97,29 +97,43 @@ def test_runs_stopped_on_one_machine_finish_on_another(tmp_path: Path) -> None:
     assert str(RUN / "model.zip") not in packed
 
 
-def test_an_archive_over_its_limit_is_split_by_env_and_unpacked_whole(tmp_path: Path) -> None:
+def test_an_archive_over_its_limit_is_split_with_each_run_whole_and_unpacked_whole(tmp_path: Path) -> None:
     gpu_suite = _benchmark("gpu_suite")
     work, elsewhere = tmp_path / "work", tmp_path / "elsewhere"
     generator = __import__("numpy").random.default_rng(0)
     written = {}
-    for env_id in ("EnvA-v0", "EnvB-v0"):
-        run = work / "fig" / "rpo" / env_id / "rpo_seed0"
+    # one env's runs alone exceed the limit (as four 4096-env checkpoints of one robot do): 0.4 + 0.4 + 0.7 MB on EnvA
+    sizes = {("rpo", "EnvA-v0"): 400_000, ("shac", "EnvA-v0"): 400_000, ("sapo", "EnvA-v0"): 700_000}
+    sizes[("rpo", "EnvB-v0")] = 300_000
+    for (algo, env_id), size in sizes.items():
+        run = work / "fig" / algo / env_id / f"{algo}_seed0"
         run.mkdir(parents=True)
         (run / "curve.json").write_text(json.dumps({"finished": False, "budget": 10, "curve": [[0, 0.0, 0.0, 1.0]]}))
-        (run / "model.zip").write_bytes(generator.bytes(700_000))  # incompressible: 0.7 MB each
-        written.update({p.relative_to(work): p.read_bytes() for p in run.iterdir()})
+        (run / "model.zip").write_bytes(generator.bytes(size))  # incompressible
+        (run.parent / f"{algo}_seed0.log").write_text("log\n")
+        written.update({p.relative_to(work): p.read_bytes() for p in [*run.iterdir(), run.parent / f"{algo}_seed0.log"]})
     (work / "fig" / "sittings.jsonl").write_text("{}\n")
     written[Path("fig", "sittings.jsonl")] = b"{}\n"
     archive = tmp_path / "out" / "state.tgz"
     packed = gpu_suite.pack(work, "fig", archive, max_mb=1.0)
-    assert packed["archives"] == 2 and not archive.exists()
     parts = gpu_suite.archives_of(archive)
-    assert [p.name for p in parts] == ["state_EnvA-v0.tgz", "state_EnvB-v0.tgz"]
+    assert not archive.exists() and packed["archives"] == len(parts) == 2  # 1.8 MB: two archives, largest run first
+    assert [p.name for p in parts] == ["state_1.tgz", "state_2.tgz"]
     assert all(p.stat().st_size < 2**20 for p in parts)
     for part in parts:
+        # a run's checkpoint, curve and log travel together
+        names = _members(part)
+        for algo, env_id in sizes:
+            folder = f"fig/{algo}/{env_id}/{algo}_seed0"
+            assert len({f"{folder}/model.zip" in names, f"{folder}/curve.json" in names, f"{folder}.log" in names}) == 1
         gpu_suite.unpack(part, elsewhere)
     assert {p.relative_to(elsewhere): p.read_bytes() for p in elsewhere.rglob("*") if p.is_file()} == written
+    # a run over the limit alone is refused, naming its largest files
+    (work / "fig" / "sapo" / "EnvA-v0" / "sapo_seed0" / "model.zip").write_bytes(generator.bytes(1_200_000))
+    with pytest.raises(ValueError, match="sapo_seed0/model.zip"):
+        gpu_suite.pack(work, "fig", archive, max_mb=1.0)
     # one archive again once it fits: the split ones of the earlier call are removed, not unpacked with it
-    (work / "fig" / "rpo" / "EnvB-v0" / "rpo_seed0" / "model.zip").unlink()
+    for algo, env_id in sizes:
+        (work / "fig" / algo / env_id / f"{algo}_seed0" / "model.zip").unlink()
     assert gpu_suite.pack(work, "fig", archive, max_mb=1.0)["archives"] == 1
     assert gpu_suite.archives_of(archive) == [archive]

@@ -37,6 +37,12 @@ def main() -> None:
         help="scale every budget and cadence (smoke tests; needs --results other than the study's)",
     )
     parser.add_argument("--device", default="cpu", help="cpu or cuda:N: where the runs train (run)")
+    parser.add_argument(
+        "--device-memory-gb",
+        type=float,
+        default=None,
+        help="start a run only where its estimated device memory fits beside the running ones' (run; default: no limit)",
+    )
     args = parser.parse_args()
     args.results = args.results.resolve()
     args.out = args.out.resolve()

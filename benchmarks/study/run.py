@@ -10,7 +10,7 @@ import shlex
 import subprocess
 import sys
 import time
-from concurrent.futures import ThreadPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -24,6 +24,7 @@ from benchmarks.study.protocol import (
     FIGURES,
     Protocol,
     Variant,
+    device_memory_gb,
     grid_problems,
     protocol,
     selected,
@@ -121,6 +122,7 @@ def run_figure(args: argparse.Namespace) -> None:
         "jobs": args.jobs,
         "budget_scale": args.budget_scale,
         "device": args.device,
+        "device_memory_gb": args.device_memory_gb,
         "runs": [f"{job.variant.name}/{job.env_id}/{job.folder.name}" for job in jobs],
         "machine": machine(args.device),
         "git": git_state(),
@@ -128,32 +130,59 @@ def run_figure(args: argparse.Namespace) -> None:
     with open(root / "sittings.jsonl", "a") as handle:
         handle.write(json.dumps(sitting) + "\n")
     environment = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    memory = {id(job): device_memory_gb(job.variant, job.env_id) for job in jobs}
+    if args.device_memory_gb is not None:
+        print(f"device memory: {args.device_memory_gb:.1f} GB; a run starts where its estimate fits (study.protocol)")
     began = time.perf_counter()
+    waiting, running = list(jobs), {}
     pool = ThreadPoolExecutor(max_workers=args.jobs)
+    done = 0
     try:
-        futures = {pool.submit(_execute, job, environment): job for job in jobs}
-        for done, future in enumerate(as_completed(futures), start=1):
-            job = futures[future]
-            code, seconds = future.result()
-            saved = read_curve(job.folder)
-            if is_finished(saved, job.proto.budget):
-                state = f"finished, final return {final_return(np.asarray(saved['curve'], dtype=float)):.1f}"
-            elif saved:
-                state = f"STOPPED at {saved['curve'][-1][0]:,} steps (exit code {code}; see {relative(str(job.log))})"
-            else:
-                state = f"FAILED (exit code {code}; see {relative(str(job.log))})"
-            elapsed = (time.perf_counter() - began) / 60
-            print(
-                f"[{done}/{len(jobs)}, {elapsed:.1f} min] {job.variant.name} {job.env_id} seed {job.seed}: {state} "
-                f"({seconds:.0f} s)",
-                flush=True,
-            )
+        while waiting or running:
+            for job in _to_start(waiting, list(running.values()), args.jobs, memory, args.device_memory_gb):
+                waiting.remove(job)
+                running[pool.submit(_execute, job, environment)] = job
+            finished_now, _ = wait(running, return_when=FIRST_COMPLETED)
+            for future in finished_now:
+                job = running.pop(future)
+                code, seconds = future.result()
+                done += 1
+                saved = read_curve(job.folder)
+                if is_finished(saved, job.proto.budget):
+                    state = f"finished, final return {final_return(np.asarray(saved['curve'], dtype=float)):.1f}"
+                elif saved:
+                    state = f"STOPPED at {saved['curve'][-1][0]:,} steps (exit code {code}; see {relative(str(job.log))})"
+                else:
+                    state = f"FAILED (exit code {code}; see {relative(str(job.log))})"
+                elapsed = (time.perf_counter() - began) / 60
+                print(
+                    f"[{done}/{len(jobs)}, {elapsed:.1f} min] {job.variant.name} {job.env_id} seed {job.seed}: {state} "
+                    f"({seconds:.0f} s)",
+                    flush=True,
+                )
     except KeyboardInterrupt:
-        # Ctrl-C reaches the runs too (one process group); without cancelling, the queued runs would start afterwards
+        # Ctrl-C reaches the runs too (one process group); the waiting ones are not started
         print("interrupted: no further runs start; the stopped ones resume from their last evaluation next time")
         pool.shutdown(wait=True, cancel_futures=True)
         raise SystemExit(130) from None
     pool.shutdown()
+
+
+def _to_start(
+    waiting: list[Job], running: list[Job], jobs: int, memory: dict[int, float], budget_gb: float | None
+) -> list[Job]:
+    """The waiting jobs to start now, in their order: up to ``jobs`` running, and within ``budget_gb`` of device memory
+    by their estimates (``memory``, by ``id(job)``; a later, smaller job may start before an earlier one that does not
+    fit). A job larger than the whole budget starts alone rather than never."""
+    chosen: list[Job] = []
+    used = sum(memory[id(job)] for job in running)
+    for job in waiting:
+        if len(running) + len(chosen) >= jobs:
+            break
+        if budget_gb is None or used + memory[id(job)] <= budget_gb or not (running or chosen):
+            chosen.append(job)
+            used += memory[id(job)]
+    return chosen
 
 
 def _execute(job: Job, environment: dict[str, str]) -> tuple[int, float]:

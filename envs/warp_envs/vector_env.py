@@ -110,6 +110,8 @@ class WarpVectorEnv(VectorEnv):
         self._action_low = torch.as_tensor(single_action_space.low, **tensor_options)
         self._action_high = torch.as_tensor(single_action_space.high, **tensor_options)
         self._generator = torch.Generator(device=self.device)
+        #: uniform()'s boxes on the device, by their bounds
+        self._box_bounds: dict[tuple[tuple[float, ...], tuple[float, ...]], tuple[torch.Tensor, torch.Tensor]] = {}
         self._generator.manual_seed(int(np.random.SeedSequence().generate_state(1)[0]))
         self._state = torch.zeros(self.num_envs, self.state_dim, **tensor_options)
         # The episode counters are replaced, never changed in place: info["episode"] hands them out without a copy.
@@ -222,8 +224,16 @@ class WarpVectorEnv(VectorEnv):
 
     def uniform(self, num: int, low: Sequence[float], high: Sequence[float], generator: torch.Generator) -> torch.Tensor:
         """:return: ``(num, len(low))`` samples uniform in the box ``[low, high]``"""
-        low_t = torch.as_tensor(low, dtype=self.dtype, device=self.device)
-        high_t = torch.as_tensor(high, dtype=self.dtype, device=self.device)
+        # A GPU env samples restarts every step (see step()): the bounds are copied to the device once per box, because a
+        # copy from a host list makes the host wait for the device.
+        key = (tuple(low), tuple(high))
+        bounds = self._box_bounds.get(key)
+        if bounds is None:
+            bounds = self._box_bounds[key] = (
+                torch.as_tensor(low, dtype=self.dtype, device=self.device),
+                torch.as_tensor(high, dtype=self.dtype, device=self.device),
+            )
+        low_t, high_t = bounds
         unit = torch.rand(num, low_t.numel(), generator=generator, dtype=self.dtype, device=self.device)
         return low_t + (high_t - low_t) * unit
 
