@@ -32,29 +32,32 @@ def test_a_study_run_is_the_locomotion_module_run_from_the_root() -> None:
 
 
 def test_the_gpu_suite_starts_the_runs_that_fit_the_device_memory_in_the_figures_order() -> None:
-    # on an H100 twelve 4096-env runs at once ran out of memory (each Humanoid window ~30 GB, Ant's and the quadruped's
-    # ~9 GB): the Humanoid's RPO and SHAC go first, then whatever fits beside them
+    # on an H100 twelve 4096-env runs at once ran out of memory (a Humanoid window ~30 GB, Ant's and the quadruped's
+    # ~9 GB): the Humanoid's RPO goes first, then whatever fits beside it, in the figure's order
     figure = FIGURES["suite_gpu"]
     jobs = [Job(v, env, 0, protocol(figure.spec(env)), Path("unused")) for env in figure.envs for v in figure.variants]
     memory = {id(job): device_memory_gb(job.variant, job.env_id) for job in jobs}
-    by_name = {(job.variant.name, job.env_id): job for job in jobs}
-    humanoid, ant = memory[id(by_name["rpo", "WarpHumanoid-v0"])], memory[id(by_name["rpo", "WarpAnt-v0"])]
-    assert 25 < humanoid < 40 and 8 < ant < 15 and memory[id(by_name["ppo", "WarpHumanoid-v0"])] < 5
-    started = _to_start(jobs, [], 12, memory, 67.7)  # 85% of an H100's 80 GB
-    names = [(job.variant.name, job.env_id) for job in started]
-    assert names[:2] == [("rpo", "WarpHumanoid-v0"), ("shac", "WarpHumanoid-v0")]
-    assert ("sapo", "WarpHumanoid-v0") not in names and ("rpo", "WarpAnt-v0") not in names
-    assert sum(memory[id(job)] for job in started) <= 67.7
-    # once the Humanoid's two finish, the next in order that fit; without a budget, the first twelve
-    rest = [job for job in jobs if job not in started]
-    after = _to_start(rest, [by_name["ppo", "WarpHumanoid-v0"]], 12, memory, 67.7)
-    assert after[0] is by_name["sapo", "WarpHumanoid-v0"] and sum(memory[id(j)] for j in after) + 2.5 <= 67.7
+    job = {(job.variant.name, job.env_id): job for job in jobs}
+    gb = {key: memory[id(value)] for key, value in job.items()}
+    assert 30 < gb["rpo", "WarpHumanoid-v0"] < 45 and 9 < gb["rpo", "WarpAnt-v0"] < 16 and gb["ppo", "WarpHumanoid-v0"] < 5
+    budget = 67.7  # the script's default on an H100: 85% of its 80 GB
+
+    def names(started: list[Job]) -> list[tuple[str, str]]:
+        return [(j.variant.name, j.env_id) for j in started]
+
+    started = _to_start(jobs, [], 12, memory, budget)
+    assert names(started)[0] == ("rpo", "WarpHumanoid-v0") and ("shac", "WarpHumanoid-v0") not in names(started)
+    assert ("rpo", "WarpAnt-v0") in names(started) and sum(memory[id(j)] for j in started) <= budget
+    # a later, smaller run fills what an earlier one leaves: every PPO run starts beside the Humanoid's RPO
+    assert {("ppo", env) for env in figure.envs} <= set(names(started))
+    # once the Humanoid's RPO is done, its SHAC is the first to start
+    rest = [j for j in jobs if all(j is not s for s in started)]
+    after = _to_start(rest, [j for j in started if j is not job["rpo", "WarpHumanoid-v0"]], 12, memory, budget)
+    assert names(after)[0] == ("shac", "WarpHumanoid-v0")
+    # without a budget, the first twelve; a run larger than the whole budget starts alone rather than never
     assert _to_start(jobs, [], 12, memory, None) == jobs[:12]
-    # a run larger than the whole budget starts alone rather than never
-    assert _to_start([by_name["rpo", "WarpHumanoid-v0"]], [], 12, memory, 10.0) == [by_name["rpo", "WarpHumanoid-v0"]]
-    ppo_ant = by_name["ppo", "WarpAnt-v0"]
-    beside = _to_start([job for job in jobs if job is not ppo_ant], [ppo_ant], 12, memory, 10.0)
-    assert [(job.variant.name, job.env_id) for job in beside] == [("ppo", "WarpHumanoid-v0"), ("ppo", "WarpQuadruped-v0")]
+    assert _to_start(jobs, [], 12, memory, 10.0) == [job["rpo", "WarpHumanoid-v0"]]
+    assert _to_start(jobs[1:], [job["rpo", "WarpHumanoid-v0"]], 12, memory, 10.0) == []
 
 
 @pytest.mark.parametrize("name", sorted(FIGURES))

@@ -160,10 +160,13 @@ SUITE_GPU = {
 #: Device memory of a differentiable window, MB per env and window step: the backward keeps every substep's state.
 #: Measured on the 2-core CPU, where Warp keeps the same arrays in host memory, as the growth of one RPO iteration's peak
 #: memory from 16 to 80 envs with the entry's window (Ant 655 -> 795 MB at 32 steps, the quadruped 643 -> 789 at 16, the
-#: Humanoid 753 -> 1263 at 32). At 4096 envs that is 8.7, 9.2 and 29.4 GB; the H100's Ant and quadruped runs took 11-14 GB.
+#: Humanoid 753 -> 1263 at 32). At 4096 envs that is 8.7, 9.2 and 29.4 GB.
 WINDOW_MB_PER_ENV_STEP = {"WarpAnt-v0": 0.068, "WarpQuadruped-v0": 0.143, "WarpHumanoid-v0": 0.230}
 #: device memory of every run besides its window (the CUDA context, torch's and Warp's pools; all of a PPO run's)
 RUN_MEMORY_GB = 2.5
+#: the estimates' margin: on an H100 the six 4096-env gradient runs of Ant and the quadruped took 10.9-13.7 GB each,
+#: up to 1.22x the 11.2 GB estimated for Ant's
+DEVICE_MEMORY_MARGIN = 1.25
 #: the baselines as shipped
 SHAC_SHIPPED = Variant("shac", "shac", description="hyperparams/shac.yml as shipped")
 SAPO_SHIPPED = Variant("sapo", "sapo", description="hyperparams/sapo.yml as shipped")
@@ -385,12 +388,12 @@ def rollout_of(variant: Variant, env_id: str) -> tuple[int, int]:
 
 
 def device_memory_gb(variant: Variant, env_id: str) -> float:
-    """The device memory one run of ``variant`` on ``env_id`` is expected to take (:data:`WINDOW_MB_PER_ENV_STEP`):
-    PPO has no differentiable window; an env not measured counts its process alone."""
+    """The device memory one run of ``variant`` on ``env_id`` is expected to take, in GB (:data:`WINDOW_MB_PER_ENV_STEP`,
+    with :data:`DEVICE_MEMORY_MARGIN`): PPO has no differentiable window; an env not measured counts its process alone."""
     if variant.algo == "ppo":
-        return RUN_MEMORY_GB
+        return DEVICE_MEMORY_MARGIN * RUN_MEMORY_GB
     n_envs, rollout = rollout_of(variant, env_id)
-    return RUN_MEMORY_GB + WINDOW_MB_PER_ENV_STEP.get(env_id, 0.0) * rollout / 1024
+    return DEVICE_MEMORY_MARGIN * (RUN_MEMORY_GB + WINDOW_MB_PER_ENV_STEP.get(env_id, 0.0) * rollout / 1024)
 
 
 def unavailable(variant: Variant, env_id: str) -> str | None:
