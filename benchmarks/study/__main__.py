@@ -46,6 +46,10 @@ def main() -> None:
     args = parser.parse_args()
     args.results = args.results.resolve()
     args.out = args.out.resolve()
+    if args.jobs < 1:
+        parser.error(f"--jobs must be at least 1, got {args.jobs}")
+    if args.device_memory_gb is not None and not args.device_memory_gb > 0:
+        parser.error(f"--device-memory-gb must be positive, got {args.device_memory_gb}")
     if args.budget_scale != 1.0 and args.command == "run" and args.results == STUDY.resolve():
         parser.error("a scaled study is not the study: give it its own --results folder")
     if args.device != "cpu" and args.command == "run" and args.results == STUDY.resolve():
