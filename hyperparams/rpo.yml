@@ -142,8 +142,9 @@ WarpHumanoid-v0:
   clip_range_high: 0.2
   policy_kwargs: "dict(net_arch=[400, 200, 100], log_std_init=-1.0)"
 
-# WarpQuadruped-v0: 8163 +- 0 after 1049k steps (one seed so far, no spread yet): the final return of seed 0 (python -m
-# benchmarks.study suite, 2-core CPU, 128 envs), past 3000 from 851,968 steps on, whole 1000-step episodes at the end.
+# WarpQuadruped-v0: 5196 +- 2200 after 1049k steps: mean +- std over seeds 0-2 (8163 / 2904 / 4521) of the final return
+# (python -m benchmarks.study suite, 2-core CPU, 128 envs); every seed stands from 65k steps and is past 3000 from
+# 851,968 (seeds 0, 2) or at its last evaluation (seed 1); SHAC's entry reached 2730 +- 2824 (6671 / 201 / 1317).
 # 16-step windows and the entropy temperature tuned from 0.2, the best of three fixes (the quadruped_fix figure): with
 # 32-step windows and the fixed temperature it never stood (546); the window alone ended at 5347 (past 3000 sooner, from
 # 458,752), the temperature alone at 932 (docs/results.md). 8.192e6 steps as the SHAC paper's 2000 iterations of 32.

@@ -110,10 +110,11 @@ WarpHumanoid-v0:
   n_critic_minibatches: 4
   policy_kwargs: "dict(net_arch=[400, 200, 100], log_std_init=-1.0)"
 
-# WarpQuadruped-v0: 6671 +- 0 after 1049k steps (one seed so far, no spread yet): the final return of seed 0 (python -m
-# benchmarks.study suite, 2-core CPU, 128 envs), past 3000 from 917,504 steps on. 16-step windows, AHAC's remedy (the
-# quadruped_fix figure): with 32 it never stood (150, docs/results.md). 8.192e6 steps as the SHAC paper's 2000
-# iterations of 32.
+# WarpQuadruped-v0: 2730 +- 2824 after 1049k steps: mean +- std over seeds 0-2 (6671 / 201 / 1317) of the final return
+# (python -m benchmarks.study suite, 2-core CPU, 128 envs); seed 0 past 3000 from 917,504 steps on, seed 1 never stands
+# (episodes of 83-90 steps at the end), seed 2 stays between 1109 and 2007 from 786k (episodes of 658-942 steps).
+# 16-step windows, AHAC's remedy (the quadruped_fix figure): with 32 it never stood (150, docs/results.md). 8.192e6
+# steps as the SHAC paper's 2000 iterations of 32.
 WarpQuadruped-v0:
   n_envs: 128
   n_timesteps: !!float 8.192e6

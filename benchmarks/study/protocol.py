@@ -157,7 +157,7 @@ SUITE_GPU = {
     # the Humanoid first: the runs start in this order, and it is the robot the CPU cannot train
     for env in ("WarpHumanoid-v0", "WarpAnt-v0", "WarpQuadruped-v0")
 }  # fmt: skip
-#: Device memory of a differentiable window, MB per env and window step: the backward keeps every substep's state.
+#: Device memory of a differentiable window, MB per env and window step: what the backward needs of every step.
 #: Measured on the 2-core CPU, where Warp keeps the same arrays in host memory, as the growth of one RPO iteration's peak
 #: memory from 16 to 80 envs with the entry's window (Ant 655 -> 795 MB at 32 steps, the quadruped 643 -> 789 at 16, the
 #: Humanoid 753 -> 1263 at 32). At 4096 envs that is 8.7, 9.2 and 29.4 GB.
