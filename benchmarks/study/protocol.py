@@ -157,6 +157,13 @@ SUITE_GPU = {
     # the Humanoid first: the runs start in this order, and it is the robot the CPU cannot train
     for env in ("WarpHumanoid-v0", "WarpAnt-v0", "WarpQuadruped-v0")
 }  # fmt: skip
+#: PPO's reference for the suite: where it ends with 5x the suite's budget (5 x 2^20 env steps, forward only, so cheap),
+#: seed 0, 16 episodes every 2^18 steps; the suite's thresholds and random returns
+PPO_LONG = {
+    env: EnvProtocol(5 * 2**20, 16, threshold=ENVS[env].threshold, random_return=ENVS[env].random_return,
+                     step_multiple=65_536, eval_every=2**18)
+    for env in ("WarpAnt-v0", "WarpQuadruped-v0")
+}  # fmt: skip
 #: Device memory of a differentiable window, MB per env and window step: what the backward needs of every step.
 #: Measured on the 2-core CPU, where Warp keeps the same arrays in host memory, as the growth of one RPO iteration's peak
 #: memory from 16 to 80 envs with the entry's window (Ant 655 -> 795 MB at 32 steps, the quadruped 643 -> 789 at 16, the
@@ -230,6 +237,12 @@ FIGURES: dict[str, Figure] = {
         "The paper's suite on the CPU: RPO against SHAC, SAPO and PPO on WarpAnt-v0 and WarpQuadruped-v0, 1M env steps",
         envs={"WarpAnt-v0": (0, 1, 2), "WarpQuadruped-v0": (0, 1, 2)},
         variants=(RPO_SHIPPED, SHAC_SHIPPED, SAPO_SHIPPED, PPO_SHIPPED),
+    ),
+    "ppo_long": Figure(
+        "PPO's reference for the suite: SB3's PPO on WarpAnt-v0 and WarpQuadruped-v0 with 5x the suite's budget, seed 0",
+        envs={env: (0,) for env in PPO_LONG},
+        variants=(PPO_SHIPPED,),
+        protocols=PPO_LONG,
     ),
     "suite_gpu": Figure(
         "The paper's suite on one GPU: RPO, SHAC, SAPO and PPO at 4096 envs on Ant, the quadruped and the Humanoid",
