@@ -134,9 +134,9 @@ WarpHumanoid-v0:
   max_grad_norm: 1.0
   policy_kwargs: "dict(net_arch=[400, 200, 100], log_std_init=-1.0)"
 
-# WarpQuadruped-v0: 1228 +- 0 after 1049k steps (one seed so far, no spread yet): the final return of seed 0 (python -m
-# benchmarks.study suite, 2-core CPU): it stands (1000-step episodes) and never walks, below the untrained policy's 1330
-# (near-zero actions, which stand); 8.192e6 steps the budget of RPO and SHAC.
+# WarpQuadruped-v0: 1242 +- 10 after 1049k steps: mean +- std over seeds 0-2 (1228 / 1247 / 1250) of the final return
+# (python -m benchmarks.study suite, 2-core CPU): every seed stands (1000-step episodes) and none walks, below the
+# untrained policy's 1330 (near-zero actions, which stand); 8.192e6 steps the budget of RPO and SHAC.
 WarpQuadruped-v0:
   n_envs: 2048
   n_timesteps: !!float 8.192e6
