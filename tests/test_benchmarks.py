@@ -17,7 +17,7 @@ if str(ROOT) not in sys.path:  # a bare ``pytest`` puts ``tests/`` on ``sys.path
 from benchmarks.common import save_figure, small_png  # noqa: E402
 from benchmarks.study.files import STUDY, read_curve  # noqa: E402
 from benchmarks.study.protocol import FIGURES, device_memory_gb, grid_problems, protocol, unavailable  # noqa: E402
-from benchmarks.study.run import Job, _to_start  # noqa: E402
+from benchmarks.study.run import OUT_OF_MEMORY_GROWTH, Job, _requeue_out_of_memory, _to_start  # noqa: E402
 from benchmarks.study.runs import Run  # noqa: E402
 from benchmarks.study.tables import Selection, final_return_steps_table  # noqa: E402
 
@@ -58,6 +58,25 @@ def test_the_gpu_suite_starts_the_runs_that_fit_the_device_memory_in_the_figures
     assert _to_start(jobs, [], 12, memory, None) == jobs[:12]
     assert _to_start(jobs, [], 12, memory, 10.0) == [job["rpo", "WarpHumanoid-v0"]]
     assert _to_start(jobs[1:], [job["rpo", "WarpHumanoid-v0"]], 12, memory, 10.0) == []
+
+
+def test_a_run_out_of_device_memory_is_requeued_once_with_a_larger_estimate() -> None:
+    figure = FIGURES["suite_gpu"]
+    ant, humanoid = (Job(figure.variants[0], env, 0, protocol(figure.spec(env)), Path("unused")) for env in (
+        "WarpAnt-v0", "WarpHumanoid-v0"))  # fmt: skip
+    memory = {id(ant): 12.0, id(humanoid): 40.0}
+    requeued: set[int] = set()
+    oom = "torch.OutOfMemoryError: CUDA out of memory. Tried to allocate 2.00 GiB"
+    assert not _requeue_out_of_memory(ant, None, memory, requeued)  # ended without an exception
+    assert not _requeue_out_of_memory(ant, "FloatingPointError: NaN in the actions", memory, requeued)
+    assert memory[id(ant)] == 12.0 and not requeued
+    assert _requeue_out_of_memory(ant, oom, memory, requeued)
+    assert memory[id(ant)] == pytest.approx(12.0 * OUT_OF_MEMORY_GROWTH)
+    # once only: a second failure stays failed, and so does its estimate
+    assert not _requeue_out_of_memory(ant, oom, memory, requeued) and memory[id(ant)] == pytest.approx(18.0)
+    # Warp's allocator says it in words; the grown estimate now waits for the Humanoid's run beside it to end
+    assert _requeue_out_of_memory(humanoid, "RuntimeError: Failed to allocate: out of memory", memory, requeued)
+    assert _to_start([ant], [humanoid], 12, memory, 67.7) == [] and _to_start([ant], [], 12, memory, 67.7) == [ant]
 
 
 @pytest.mark.parametrize("name", sorted(FIGURES))

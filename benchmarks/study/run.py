@@ -136,7 +136,7 @@ def run_figure(args: argparse.Namespace) -> None:
     began = time.perf_counter()
     waiting, running = list(jobs), {}
     pool = ThreadPoolExecutor(max_workers=args.jobs)
-    done = 0
+    done, requeued = 0, set()
     try:
         while waiting or running:
             for job in _to_start(waiting, list(running.values()), args.jobs, memory, args.device_memory_gb):
@@ -146,8 +146,20 @@ def run_figure(args: argparse.Namespace) -> None:
             for future in finished_now:
                 job = running.pop(future)
                 code, seconds = future.result()
-                done += 1
                 saved = read_curve(job.folder)
+                if (
+                    args.device_memory_gb is not None
+                    and not is_finished(saved, job.proto.budget)
+                    and _requeue_out_of_memory(job, log_error(job.log), memory, requeued)
+                ):
+                    waiting.insert(0, job)
+                    print(
+                        f"{job.variant.name} {job.env_id} seed {job.seed}: out of device memory after {seconds:.0f} s; "
+                        f"requeued once, to start when {memory[id(job)]:.1f} GB fit",
+                        flush=True,
+                    )
+                    continue
+                done += 1
                 if is_finished(saved, job.proto.budget):
                     state = f"finished, final return {final_return(np.asarray(saved['curve'], dtype=float)):.1f}"
                 elif saved:
@@ -183,6 +195,21 @@ def _to_start(
             chosen.append(job)
             used += memory[id(job)]
     return chosen
+
+
+#: an out-of-memory run is requeued once, its estimate grown by this factor: it starts again when that much is free
+OUT_OF_MEMORY_GROWTH = 1.5
+
+
+def _requeue_out_of_memory(job: Job, error: str | None, memory: dict[int, float], requeued: set[int]) -> bool:
+    """Whether ``job``, stopped by ``error`` (its log's last exception), goes back to the queue: only where it ran out
+    of device memory, and once. Its estimate in ``memory`` grows by :data:`OUT_OF_MEMORY_GROWTH`, so that it waits for
+    the runs beside it to free more than the estimate that let it start (a job larger than the budget starts alone)."""
+    if error is None or id(job) in requeued or not ("OutOfMemoryError" in error or "out of memory" in error.lower()):
+        return False
+    requeued.add(id(job))
+    memory[id(job)] *= OUT_OF_MEMORY_GROWTH
+    return True
 
 
 def _execute(job: Job, environment: dict[str, str]) -> tuple[int, float]:
