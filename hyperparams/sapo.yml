@@ -103,10 +103,10 @@ WarpHumanoid-v0:
   n_critic_minibatches: 4
   policy_kwargs: "dict(net_arch=[400, 200, 100], log_std_init=-1.0)"
 
-# WarpQuadruped-v0: 6132 +- 0 after 1049k steps (one seed so far, no spread yet): the final return of seed 0 (python -m
-# benchmarks.study suite, 2-core CPU, 128 envs): whole 1000-step episodes in 11 of its 16 evaluations after the first,
-# past 3000 from 589,824 steps on. With 32-step windows, as here, RPO and SHAC never stood (546, 150); their entries
-# have 16 now (8163 and 6671, docs/results.md).
+# WarpQuadruped-v0: 6258 +- 691 after 1049k steps: mean +- std over seeds 0-2 (6132 / 5482 / 7160) of the final return
+# (python -m benchmarks.study suite, 2-core CPU, 128 envs), whole 1000-step episodes at the end of every seed; past 3000
+# first at 589,824 / 524,288 / 393,216 steps, for good from 589,824 / 851,968 / 786,432. With 32-step windows, as here,
+# RPO and SHAC never stood on seed 0 (546, 150); their entries have 16 now and reached 5196 +- 2200 and 2730 +- 2824.
 WarpQuadruped-v0:
   n_envs: 128
   n_timesteps: !!float 8.192e6
