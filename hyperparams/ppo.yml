@@ -83,7 +83,8 @@ WarpHopper-v0:
 
 # WarpAnt-v0: 1220 +- 87 after 1049k steps: mean +- std over seeds 0-2 (1258 / 1302 / 1100) of the final return
 # (mean of the last 3 evaluations of 16 deterministic 1000-step episodes), python -m benchmarks.study suite on the 2-core CPU
-# (the suite gives PPO the same env steps as the gradient methods); 4.096e6 steps the budget of RPO and SHAC.
+# (the suite gives PPO the same env steps as the gradient methods); 4.096e6 steps the budget of RPO and SHAC. With 5x the
+# suite's steps (5.24M, seed 0, the ppo_long figure) it ends at 1438, level from 2.1M steps on: it stands, never walks.
 WarpAnt-v0:
   n_envs: 2048
   n_timesteps: !!float 4.096e6

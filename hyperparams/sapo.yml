@@ -59,9 +59,9 @@ WarpHopper-v0:
   n_critic_minibatches: 4
   policy_kwargs: "dict(net_arch=[400, 200, 100], log_std_init=-1.0)"
 
-# WarpAnt-v0: 5972 +- 805 after 1049k steps: mean +- std over seeds 0-1 (of 3 so far: 5168 / 6777) of the final
-# return (mean of the last 3 evaluations of 16 deterministic 1000-step episodes), python -m benchmarks.study suite on
-# the 2-core CPU, 64 envs; RPO's entry reached 4207 +- 694 and SHAC's 4113 +- 492 on the same seeds.
+# WarpAnt-v0: 5983 +- 657 after 1049k steps: mean +- std over seeds 0-2 (5168 / 6777 / 6003) of the final return
+# (mean of the last 3 evaluations of 16 deterministic 1000-step episodes), python -m benchmarks.study suite on the
+# 2-core CPU, 64 envs; RPO's entry reached 4182 +- 567 and SHAC's 3624 +- 799 on the same seeds.
 WarpAnt-v0:
   n_envs: 64
   n_timesteps: !!float 4.096e6
