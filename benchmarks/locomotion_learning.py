@@ -188,13 +188,13 @@ def train(args: argparse.Namespace) -> None:
     run = run_dir(args.env, args.algo, args.seed)
     model, settings, resumed = make_model(args.algo, args.env, args.seed, args.n_envs, run, args.device, args.set)
     history, wall_offset = [], 0.0
-    if not resumed and (run / "curve.json").exists():
-        # the checkpoint did not travel (a replaced machine, state left behind): say so before the curve is overwritten
-        done = json.loads((run / "curve.json").read_text())["curve"][-1][0]
-        print(f"{run.name}: a curve to {done:,} steps but no model.zip: starting over from step 0", flush=True)
     if resumed:
         saved = json.loads((run / "curve.json").read_text())
         history, wall_offset = [tuple(point) for point in saved["curve"]], float(saved["wall_seconds"])
+    elif (run / "curve.json").exists():
+        # the checkpoint did not travel (a replaced machine, state left behind): say so before the curve is overwritten
+        done = json.loads((run / "curve.json").read_text())["curve"][-1][0]
+        print(f"{run.name}: a curve to {done:,} steps but no model.zip: starting over from step 0", flush=True)
     log = CurveLog(args.env, args.seed, args.eval_every, args.eval_episodes, run, history, wall_offset, args.device)
     log.meta = {
         "env": args.env,

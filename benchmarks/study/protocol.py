@@ -6,7 +6,7 @@ from __future__ import annotations
 import inspect
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -159,11 +159,7 @@ SUITE_GPU = {
 }  # fmt: skip
 #: PPO's reference for the suite: where it ends with 5x the suite's budget (5 x 2^20 env steps, forward only, so cheap),
 #: seed 0, 16 episodes every 2^18 steps; the suite's thresholds and random returns
-PPO_LONG = {
-    env: EnvProtocol(5 * 2**20, 16, threshold=ENVS[env].threshold, random_return=ENVS[env].random_return,
-                     step_multiple=65_536, eval_every=2**18)
-    for env in ("WarpAnt-v0", "WarpQuadruped-v0")
-}  # fmt: skip
+PPO_LONG = {env: replace(ENVS[env], budget=5 * 2**20, eval_every=2**18) for env in ("WarpAnt-v0", "WarpQuadruped-v0")}
 #: Device memory of a differentiable window, MB per env and window step: what the backward needs of every step.
 #: Measured on the 2-core CPU, where Warp keeps the same arrays in host memory, as the growth of one RPO iteration's peak
 #: memory from 16 to 80 envs with the entry's window (Ant 655 -> 795 MB at 32 steps, the quadruped 643 -> 789 at 16, the

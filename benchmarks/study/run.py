@@ -147,9 +147,10 @@ def run_figure(args: argparse.Namespace) -> None:
                 job = running.pop(future)
                 code, seconds = future.result()
                 saved = read_curve(job.folder)
+                finished = is_finished(saved, job.proto.budget)
                 if (
                     args.device_memory_gb is not None
-                    and not is_finished(saved, job.proto.budget)
+                    and not finished
                     and _requeue_out_of_memory(job, log_error(job.log), memory, requeued)
                 ):
                     waiting.insert(0, job)
@@ -160,7 +161,7 @@ def run_figure(args: argparse.Namespace) -> None:
                     )
                     continue
                 done += 1
-                if is_finished(saved, job.proto.budget):
+                if finished:
                     state = f"finished, final return {final_return(np.asarray(saved['curve'], dtype=float)):.1f}"
                 elif saved:
                     state = f"STOPPED at {saved['curve'][-1][0]:,} steps (exit code {code}; see {relative(str(job.log))})"
