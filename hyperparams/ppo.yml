@@ -85,6 +85,7 @@ WarpHopper-v0:
 # (mean of the last 3 evaluations of 16 deterministic 1000-step episodes), python -m benchmarks.study suite on the 2-core CPU
 # (the suite gives PPO the same env steps as the gradient methods); 4.096e6 steps the budget of RPO and SHAC. With 5x the
 # suite's steps (5.24M, seed 0, the ppo_long figure) it ends at 1438, level from 2.1M steps on: it stands, never walks.
+# At n_envs=4096 on one H100 (seed 0, the suite_gpu figure, 8389k steps) it ends at 1449: it stands there too.
 WarpAnt-v0:
   n_envs: 2048
   n_timesteps: !!float 4.096e6
@@ -118,7 +119,9 @@ WarpHalfCheetah-v0:
   max_grad_norm: 1.0
   policy_kwargs: "dict(net_arch=[400, 200, 100], log_std_init=-1.0)"
 
-# WarpHumanoid-v0: not measured yet (GPU budget); 4.096e6 steps the budget of RPO and SHAC.
+# WarpHumanoid-v0: 155 +- 2 after 8389k steps: seed 0 alone, at n_envs=4096 on one H100 (the suite_gpu figure), the final
+# return (mean of the last 3 evaluations of 16 deterministic episodes) +- the std of those 3; it falls within ~60 steps
+# (the untrained policy: 69). 4.096e6 steps the budget of RPO and SHAC.
 WarpHumanoid-v0:
   n_envs: 2048
   n_timesteps: !!float 4.096e6

@@ -83,6 +83,7 @@ WarpHopper-v0:
 # (mean of the last 3 evaluations of 16 deterministic 1000-step episodes), python -m benchmarks.study suite on the
 # 2-core CPU, 64 envs; SHAC's entry reached 3624 +- 799 (3621 / 4604 / 2646) on the same seeds. Budget of the SHAC paper.
 # Rates and dR/du normalisation as for WarpHopper-v0 (the paper's actor rate, SHAC's critic, both decaying linearly).
+# At n_envs=4096 on one H100 (seed 0, the suite_gpu figure, 8389k steps) it ends at 3367, past 3000 from 7.3M steps.
 WarpAnt-v0:
   n_envs: 64
   n_timesteps: !!float 4.096e6

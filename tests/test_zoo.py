@@ -36,12 +36,13 @@ ALGOS = {"rpo": RPO, "shac": SHAC, "sapo": SAPO, "gippo": GIPPO, "ppo": PPO}
 #: keys rl-zoo3 reads from an entry itself (not passed to the algorithm)
 ZOO_KEYS = {"n_envs", "n_timesteps", "policy", "normalize", "env_kwargs", "env_wrapper", "vec_env_wrapper", "frame_stack",
             "callback", "monitor_kwargs"}  # fmt: skip
-#: locomotion ids trained with their YAML entries (benchmarks/locomotion_learning.py), and by which algorithms: their
-#: result comment is measured
+#: locomotion ids trained with their YAML entries (benchmarks/locomotion_learning.py; the GPU suite's with n_envs=4096), and by
+#: which algorithms: their result comment is measured
 TRAINED_ROBOTS = {
     "WarpHopper-v0": {"rpo", "shac", "sapo", "ppo", "gippo"},
     "WarpAnt-v0": {"rpo", "shac", "sapo", "ppo"},
     "WarpQuadruped-v0": {"rpo", "shac", "sapo", "ppo"},
+    "WarpHumanoid-v0": {"ppo"},
 }
 #: rl-zoo3's usual arguments for short runs: one torch thread (much faster on a few shared cores), fixed seed
 QUICK = ["--num-threads", "1", "--seed", "0", "--verbose", "0"]
