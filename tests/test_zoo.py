@@ -42,7 +42,7 @@ TRAINED_ROBOTS = {
     "WarpHopper-v0": {"rpo", "shac", "sapo", "ppo", "gippo"},
     "WarpAnt-v0": {"rpo", "shac", "sapo", "ppo"},
     "WarpQuadruped-v0": {"rpo", "shac", "sapo", "ppo"},
-    "WarpHumanoid-v0": {"ppo"},
+    "WarpHumanoid-v0": {"rpo", "shac", "ppo"},
 }
 #: rl-zoo3's usual arguments for short runs: one torch thread (much faster on a few shared cores), fixed seed
 QUICK = ["--num-threads", "1", "--seed", "0", "--verbose", "0"]
