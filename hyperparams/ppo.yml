@@ -141,6 +141,8 @@ WarpHumanoid-v0:
 # WarpQuadruped-v0: 1242 +- 10 after 1049k steps: mean +- std over seeds 0-2 (1228 / 1247 / 1250) of the final return
 # (python -m benchmarks.study suite, 2-core CPU): every seed stands (1000-step episodes) and none walks, below the
 # untrained policy's 1330 (near-zero actions, which stand); 8.192e6 steps the budget of RPO and SHAC.
+# With 5x the suite's steps (5.24M, seed 0, ppo_long) it stands at ~1260 and starts to walk at the last evaluation
+# (2379; final return 1638); at n_envs=4096 on one H100 (suite_gpu, seed 0) it walks from ~6.3M steps (5507 at 7.86M).
 WarpQuadruped-v0:
   n_envs: 2048
   n_timesteps: !!float 8.192e6
