@@ -125,7 +125,8 @@ WarpHalfCheetah-v0:
 
 # WarpHumanoid-v0: 106 +- 17 after 524k steps: seed 0 alone, the final return (mean of the last 3 evaluations of
 # 16 deterministic episodes) +- the std of those 3, python -m benchmarks.study humanoid on the 2-core CPU, 64 envs.
-# It does not learn there: the untrained policy scores 78, every episode falls within ~50 steps (SHAC's entry: 84.0 on the same seed).
+# It does not learn there: the untrained policy scores 78, every episode falls within ~50 steps
+# (SHAC's entry: 84.0 on the same seed).
 # 4.096e6 steps as the SHAC paper's 2000 iterations.
 WarpHumanoid-v0:
   n_envs: 64
