@@ -98,6 +98,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         final = f"{np.mean(returns):.1f} over the last {len(returns)} episodes" if returns else "no episode ended"
         print(f"saved {run / 'model.zip'}; training return {final}")
     if dist.is_initialized():
+        # Ranks that tear gloo down while another rank still holds its connections abort at exit now and then
+        # ("terminate called without an active exception"); leaving together avoids it.
+        dist.barrier()
         dist.destroy_process_group()
     return 0
 
