@@ -54,9 +54,10 @@ WarpAcrobotSwingUp-v0:
   learning_rate: !!float 3e-4
   batch_size: null
 
-# WarpHopper-v0: 1419 +- 836 after 401k steps: mean +- std over seeds 0-2 of the final return (mean of the last 3
+# WarpHopper-v0: 2079 +- 1352 after 401k steps: mean +- std over seeds 0-3 of the final return (mean of the last 3
 # evaluations of 8 deterministic 1000-step episodes), python -m benchmarks.study hopper on the 2-core CPU, 64 envs
-# (seeds 574 / 1125 / 2559; RPO's entry reached 2285, median of 4 seeds). SHAC's entry with GI-PPO's settings.
+# (seeds 574 / 1125 / 2559 / 4057; RPO's entry of the time reached 2285, median of 4 seeds). SHAC's entry with GI-PPO's
+# settings.
 WarpHopper-v0:
   n_envs: 64
   n_timesteps: !!float 2e+06

@@ -43,9 +43,10 @@ WarpAcrobotSwingUp-v0:
 # Locomotion (Newton, docs/locomotion.md): not measured with SAPO yet; SAPO's own rates (docs/algorithm.md, the baselines' settings: actor 2e-3,
 # critic 5e-4, both decaying linearly here), SHAC's window, envs and critic passes, no target network.
 
-# WarpHopper-v0: 1057 +- 31 after 401k steps: mean +- std over seeds 0-1 of the final return (mean of the last 3
+# WarpHopper-v0: 871 +- 228 after 401k steps: mean +- std over seeds 0-3 of the final return (mean of the last 3
 # evaluations of 8 deterministic 1000-step episodes), python -m benchmarks.study hopper on the 2-core CPU, 64 envs
-# (seeds 1027 / 1088: it stands, as PPO does at that budget; RPO's shipped entry reached 2285, median of 4 seeds).
+# (seeds 1027 / 1088 / 501 / 868: it stands, as PPO does at that budget; RPO's entry of the time reached 2285, median of
+# 4 seeds).
 WarpHopper-v0:
   n_envs: 64
   n_timesteps: !!float 2e6
