@@ -40,8 +40,9 @@ WarpAcrobotSwingUp-v0:
   critic_learning_rate: lin_5e-3
   policy_kwargs: "dict(net_arch=[64, 64])"
 
-# Locomotion (Newton, docs/locomotion.md): not measured with SAPO yet; SAPO's own rates (docs/algorithm.md, the baselines' settings: actor 2e-3,
-# critic 5e-4, both decaying linearly here), SHAC's window, envs and critic passes, no target network.
+# Locomotion (Newton, docs/locomotion.md): SAPO's own rates (docs/algorithm.md, the baselines' settings: actor 2e-3,
+# critic 5e-4, both decaying linearly here), SHAC's window, envs and critic passes, no target network; each entry's
+# comment says what it reached where it was trained (docs/results.md).
 
 # WarpHopper-v0: 871 +- 228 after 401k steps: mean +- std over seeds 0-3 of the final return (mean of the last 3
 # evaluations of 8 deterministic 1000-step episodes), python -m benchmarks.study hopper on the 2-core CPU, 64 envs

@@ -43,7 +43,8 @@ WarpAcrobotSwingUp-v0:
 
 # Locomotion (Newton, docs/locomotion.md): WarpHopper-v0 was trained with its entry on the CPU (3 seeds, 2M steps,
 # benchmarks/README.md), untuned beyond the choices its comment states; the other robots keep the SHAC paper's settings
-# (docs/algorithm.md, the baselines' settings), and their returns are not measured yet (GPU time).
+# (docs/algorithm.md, the baselines' settings) except where an entry's comment says otherwise, and each entry's comment
+# says what it reached where it was trained (docs/results.md).
 
 # WarpHopper-v0: 1613 +- 158 after 2000k steps: mean +- std over seeds 0-2 of the final return (mean of the last 3
 # evaluations of 16 deterministic 1000-step episodes), python -m benchmarks.locomotion_learning on the 2-core CPU, 64 envs.
